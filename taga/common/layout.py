@@ -8,7 +8,9 @@ Observation groups of the env's TensorDict:
 * ``height_scan`` (B, 3, 21, 21): (x, y, z) terrain points in the robot's yaw-aligned frame, relative to
   the pelvis position; axis 1 (index i) runs along +x (backward to forward), axis 2 (index j) along +y
   (right to left). The Appendix B crop indexes (i, j) with (r_x, r_y).
-* ``privileged``  (B, PRIV_DIM): critic-only state, starting with the true pelvis linear velocity.
+* ``privileged``  (B, PRIV_DIM) = (B, 6): critic-only state: [true pelvis linear velocity in the pelvis
+  frame 3, pelvis height above the terrain under it 1, foot contact flags (left, right) 2]. The critic
+  also reads ``proprio``, ``depth`` and the full ``height_scan``.
 * ``amp``         (B, AMP_DIM): the AMP descriptor of the current state (taga.common.amp).
 """
 
@@ -30,3 +32,8 @@ assert FRAME == 96 and PROPRIO_DIM == 480
 SCAN_SIZE = 21
 SCAN_SHAPE = (3, SCAN_SIZE, SCAN_SIZE)
 DEPTH_SHAPE = (1, 36, 64)
+
+PRIV_LIN_VEL = slice(0, 3)
+PRIV_HEIGHT = slice(3, 4)
+PRIV_CONTACT = slice(4, 6)
+PRIV_DIM = 6
