@@ -1,0 +1,544 @@
+"""The batched G1 TAGA environment: an rsl-rl ``VecEnv`` over MuJoCo's ``mujoco.batch.Batch``.
+
+One policy step (50 Hz) is: actions -> [stage-2 delay] -> joint targets q0 + scale * a -> 4 physics
+substeps of 5 ms for all envs in one call on all cores (PD at 200 Hz inside MuJoCo's position
+actuators) -> batched state arrays viewed as tensors -> ``MdpState`` -> reward table, termination
+table -> resets (curriculum, randomisation, commands) -> sensors (height scan lookup, depth
+ray-march at 30 Hz) -> observation groups. Nothing in the step path loops over envs in Python.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import mujoco.batch
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from taga.common import g1, layout
+from taga.common.amp import AMP_DIM, amp_descriptor
+from taga.common.math import projected_gravity, quat_from_yaw, quat_rotate, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
+from taga.envs.config import EnvCfg
+from taga.envs.mdp.rewards import REWARD_TABLE, reward_weights
+from taga.envs.mdp.state import MdpState
+from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
+from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
+from taga.envs.scene import SceneTerrain, build_scene_terrain
+from taga.envs.sensors import DepthCamera, DepthCameraCfg, HeightScanCfg, HeightScanner
+
+GRAVITY = 9.81
+
+
+class G1TagaEnv(VecEnv):
+    """rsl-rl VecEnv of Unitree G1s on a heightmap terrain (see the module docstring)."""
+
+    def __init__(self, cfg: EnvCfg, num_envs: int, device: str = "cpu", seed: int = 0):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if cfg.stage not in (1, 2):
+            raise ValueError(f"stage must be 1 or 2, got {cfg.stage}")
+        self.cfg = cfg
+        self.num_envs = num_envs
+        self.num_actions = g1.NUM_JOINTS
+        self.device = torch.device(device)
+        self.dt = cfg.robot.timestep * cfg.decimation
+        self.max_episode_length = int(round(cfg.terminations.episode_length_s / self.dt))
+        self.rng = torch.Generator(device="cpu").manual_seed(seed)
+        self.np_rng = np.random.default_rng(seed)
+
+        # ---- terrain and model
+        self.terrain: SceneTerrain = build_scene_terrain(cfg.terrain)
+        spec = build_g1_spec(cfg.robot)
+        self.terrain.add_to_spec(spec)
+        self.model = spec.compile()
+        self.idx = G1Indices.from_model(self.model)
+        self.batch = mujoco.batch.Batch(self.model, num_envs, nthread=cfg.nthread, persistent=True)
+        self._bind_arrays()
+        self.terrain_t = self.terrain.to_torch(self.device)
+
+        # ---- constants
+        dev = self.device
+        self.q0 = g1.default_joint_pos().to(dev)
+        lim = urdf_joint_limits()
+        self.q_limits = torch.tensor(lim["position"], dtype=torch.float32, device=dev)
+        self.dq_max = torch.tensor(lim["velocity"], dtype=torch.float32, device=dev)
+        self.tau_max = torch.tensor(lim["effort"], dtype=torch.float32, device=dev)
+        self.weights = cfg.reward_weights if cfg.reward_weights is not None else reward_weights(cfg.stage)
+        unknown = set(self.weights) - set(REWARD_TABLE)
+        if unknown:
+            raise ValueError(f"unknown reward terms in reward_weights: {sorted(unknown)}")
+        self.active_terms = [k for k, w in self.weights.items() if w != 0.0]
+        self._sensor_cols()
+
+        # ---- sensors
+        self.scanner = HeightScanner(HeightScanCfg(), num_envs)
+        self.depth_cam = DepthCamera(DepthCameraCfg(), num_envs) if cfg.observations.depth else None
+        self.depth_period = 1.0 / cfg.observations.depth_rate_hz
+
+        # ---- buffers
+        B = num_envs
+        z = lambda *s: torch.zeros(*s, device=dev)  # noqa: E731
+        self.episode_length_buf = torch.zeros(B, dtype=torch.long, device=dev)
+        self.actions = z(B, 29)
+        self.prev_actions = z(B, 29)
+        self.commands = z(B, 3)
+        self.target_heading = z(B)
+        self.proprio_hist = z(B, layout.HISTORY, layout.FRAME)
+        self.last_dq = z(B, 29)
+        self.last_body_pos = z(B, self.model.nbody, 3)
+        self.last_body_vel = z(B, self.model.nbody, 3)
+        self.body_acc = z(B, self.model.nbody, 3)
+        self.ddq = z(B, 29)
+        self.air_time = z(B, 2)
+        self.contact_time = z(B, 2)
+        self.last_air_time = z(B, 2)
+        self.last_contact_time = z(B, 2)
+        self.last_contact = torch.zeros(B, 2, dtype=torch.bool, device=dev)
+        self.depth_buf = torch.ones(B, *layout.DEPTH_SHAPE, device=dev)
+        self.depth_clock = torch.zeros(B, device=dev)
+        self.scan_buf = z(B, *layout.SCAN_SHAPE)
+        self.spawn_pos = z(B, 3)
+        self.tile_origin_height = z(B)
+        self.episode_sums = {k: z(B) for k in self.active_terms}
+        self._standing = torch.zeros(B, dtype=torch.bool, device=dev)
+        self._fresh = torch.zeros(B, dtype=torch.bool, device=dev)
+        self.levels = torch.zeros(B, dtype=torch.long, device=dev)
+        self.cols = torch.zeros(B, dtype=torch.long, device=dev)
+        self.unstable_count = 0
+        # stage-2 randomisation state
+        self.delay_steps = torch.zeros(B, dtype=torch.long, device=dev)
+        self.action_history = z(B, 4, 29)
+        self.push_timer = z(B)
+
+        self._assign_tiles(torch.arange(B, device=dev), initial=True)
+        self._setup_domain_rand()
+        self._reset_envs(torch.arange(B, device=dev))
+        self._state = self._build_state(advance=False)
+        self._compute_sensors(torch.ones(B, dtype=torch.bool, device=dev))
+        self._obs = self._compute_obs()
+        self._build_spaces()
+
+    # ------------------------------------------------------------------------------ setup helpers
+
+    def _bind_arrays(self) -> None:
+        b = self.batch
+        self.np_qpos, self.np_qvel, self.np_ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.np_sensor = b.bind("sensordata")
+        self.np_xpos, self.np_xquat = b.bind("xpos"), b.bind("xquat")
+        self.np_force = b.bind("actuator_force")
+        self.np_cam_pos, self.np_cam_mat = b.bind("cam_xpos"), b.bind("cam_xmat")
+
+    def _sensor_cols(self) -> None:
+        s = self.idx.sensor
+        self.s_gyro, self.s_torso_quat, self.s_torso_linvel = s["torso_gyro"], s["torso_quat"], s["torso_linvel"]
+        self.s_hip_acc = [s["left_hip_pitch_acc"], s["right_hip_pitch_acc"]]
+        self.s_foot_vel = [s["left_foot_linvel"], s["right_foot_linvel"]]
+        self.s_foot_force = [s["left_foot_contact"], s["right_foot_contact"]]
+        cols = lambda names: np.concatenate([np.arange(s[f"contact_{n}"].start, s[f"contact_{n}"].stop) for n in names])  # noqa: E731
+        self.c_illegal = torch.as_tensor(cols(ILLEGAL_CONTACT_BODIES), device=self.device)
+        self.c_nonfoot = torch.as_tensor(cols(ILLEGAL_CONTACT_BODIES + OTHER_NONFOOT_BODIES), device=self.device)
+        self.n_illegal = len(ILLEGAL_CONTACT_BODIES)
+        self.n_nonfoot = len(ILLEGAL_CONTACT_BODIES) + len(OTHER_NONFOOT_BODIES)
+        self.qpos_j = torch.as_tensor(self.idx.qpos_adr, device=self.device)
+        self.dof_j = torch.as_tensor(self.idx.dof_adr, device=self.device)
+        site = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
+        self.foot_site_ids = [site("left_foot"), site("right_foot")]
+        self.np_site_xpos = self.batch.bind("site_xpos")
+        self.foot_body_ids = torch.as_tensor(self.idx.feet, device=self.device)
+
+    def _build_spaces(self) -> None:
+        inf = np.inf
+        spaces = {k: gym.spaces.Box(-inf, inf, shape=tuple(v.shape[1:]), dtype=np.float32) for k, v in self._obs.items()}
+        if "depth" in spaces:
+            spaces["depth"] = gym.spaces.Box(0.0, 1.0, shape=layout.DEPTH_SHAPE, dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        c = self.cfg.action_clip
+        self.action_space = gym.spaces.Box(-c, c, shape=(self.num_actions,), dtype=np.float32)
+
+    # ------------------------------------------------------------------------------ state reading
+
+    def _t(self, a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(a).to(self.device, torch.float32)
+
+    def _build_state(self, advance: bool = True) -> MdpState:
+        """Read the batched arrays once and derive every quantity the MDP terms use.
+
+        ``advance`` moves the step-to-step history (gait timers, finite differences) forward; it is
+        False when the state is re-read after resets within the same policy step.
+        """
+        qpos, qvel, sens = self._t(self.np_qpos), self._t(self.np_qvel), self._t(self.np_sensor)
+        xpos, xquat = self._t(self.np_xpos), self._t(self.np_xquat)
+        B = self.num_envs
+        q, dq = qpos[:, self.qpos_j], qvel[:, self.dof_j]
+        torso_quat = sens[:, self.s_torso_quat]
+        torso_yaw_q = quat_from_yaw(yaw_from_quat(torso_quat))
+        torso_lin_vel = quat_rotate_inverse(torso_yaw_q, sens[:, self.s_torso_linvel])
+        pelvis_quat = qpos[:, 3:7]
+
+        foot_force = torch.stack([sens[:, s] for s in self.s_foot_force], dim=1)
+        contact = foot_force.norm(dim=-1) > self.cfg.terminations.foot_contact_force
+        if advance:
+            self._update_gait_timers(contact)
+            body_vel = (xpos - self.last_body_pos) / self.dt
+            self.body_acc = (body_vel - self.last_body_vel) / self.dt
+            self.last_body_pos, self.last_body_vel = xpos, body_vel
+            self.ddq = (dq - self.last_dq) / self.dt
+            self.last_dq = dq
+        body_vel, body_acc, ddq = self.last_body_vel, self.body_acc, self.ddq
+        gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=self.device)
+        hip_acc = torch.stack([(sens[:, s] + gravity_w) for s in self.s_hip_acc], dim=1).norm(dim=-1)
+
+        site_xpos = self._t(self.np_site_xpos)
+        foot_pos = site_xpos[:, self.foot_site_ids]
+        foot_quat = xquat[:, self.foot_body_ids]
+        pelvis_xy = qpos[:, :2]
+        ground = self.terrain_t.height_at(pelvis_xy)
+        # Volume sample points: every body origin and both soles.
+        pts = torch.cat([xpos[:, 1:], foot_pos], dim=1)
+        pen = self.terrain_t.height_at(pts[..., :2]) - pts[..., 2]
+        pts_speed = torch.cat([body_vel[:, 1:], body_vel[:, self.idx.feet]], dim=1).norm(dim=-1)
+
+        state = MdpState(
+            command=self.commands,
+            torso_lin_vel=torso_lin_vel,
+            torso_ang_vel=sens[:, self.s_gyro],
+            torso_gravity=projected_gravity(torso_quat),
+            pelvis_gravity=projected_gravity(pelvis_quat),
+            q=q, dq=dq, ddq=ddq,
+            tau=self._t(self.np_force),
+            action=self.actions, prev_action=self.prev_actions,
+            link_acc=body_acc[:, 1:].norm(dim=-1),
+            nonfoot_force=sens[:, self.c_nonfoot].view(B, self.n_nonfoot, 3),
+            illegal_force=sens[:, self.c_illegal].view(B, self.n_illegal, 3).norm(dim=-1),
+            foot_force=foot_force, foot_contact=contact,
+            foot_air_time=self.air_time, foot_contact_time=self.contact_time,
+            foot_last_air_time=self.last_air_time, foot_last_contact_time=self.last_contact_time,
+            foot_vel=torch.stack([sens[:, s] for s in self.s_foot_vel], dim=1),
+            foot_gravity=projected_gravity(foot_quat),
+            foot_pos=foot_pos,
+            hip_pitch_acc=hip_acc,
+            flat_gate=self._flat_gate(),
+            root_height_terrain=qpos[:, 2] - ground,
+            root_height_origin=qpos[:, 2] - self.tile_origin_height,
+            out_of_bounds=self.terrain_t.out_of_bounds(pelvis_xy),
+            penetration=pen, penetration_speed=pts_speed,
+            q0=self.q0, q_limits=self.q_limits, dq_max=self.dq_max, tau_max=self.tau_max,
+            episode_time=self.episode_length_buf.float() * self.dt,
+        )
+        self._pelvis_quat, self._pelvis_pos = pelvis_quat, qpos[:, :3]
+        self._pelvis_lin_vel_w = qvel[:, :3]
+        self._pelvis_ang_vel_w = quat_rotate(pelvis_quat, qvel[:, 3:6])
+        return state
+
+    def _update_gait_timers(self, contact: torch.Tensor) -> None:
+        dt = self.dt
+        first_contact = contact & ~self.last_contact
+        first_air = ~contact & self.last_contact
+        self.last_air_time = torch.where(first_contact, self.air_time + dt, self.last_air_time)
+        self.last_contact_time = torch.where(first_air, self.contact_time + dt, self.last_contact_time)
+        self.air_time = torch.where(contact, torch.zeros_like(self.air_time), self.air_time + dt)
+        self.contact_time = torch.where(contact, self.contact_time + dt, torch.zeros_like(self.contact_time))
+        self.last_contact = contact
+
+    def _flat_gate(self) -> torch.Tensor:
+        oc = self.cfg.observations
+        z = self.scan_buf[:, 2]
+        r = torch.sqrt(self.scan_buf[:, 0].square() + self.scan_buf[:, 1].square())
+        near = r <= oc.flat_gate_radius
+        big = torch.finfo(z.dtype).max
+        zmax = torch.where(near, z, -big).amax(dim=(1, 2))
+        zmin = torch.where(near, z, big).amin(dim=(1, 2))
+        return ((zmax - zmin) < oc.flat_gate_range).float()
+
+    # ------------------------------------------------------------------------------ VecEnv API
+
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor):
+        actions = actions.to(self.device, torch.float32)
+        if actions.shape != (self.num_envs, self.num_actions):
+            raise ValueError(f"actions must be ({self.num_envs}, {self.num_actions}), got {tuple(actions.shape)}")
+        self.prev_actions = self.actions
+        self.actions = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
+        applied = self._delayed(self.actions)
+        targets = self.q0 + self.cfg.action_scale * applied
+        self.np_ctrl[:] = targets.to("cpu", torch.float64).numpy()
+        if self.cfg.domain_rand.enabled:
+            self._push()
+        self.batch.step(nstep=self.cfg.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        self.episode_length_buf += 1
+
+        unstable = self._unstable()
+        s = self._build_state()
+        self._update_commands(s)
+
+        rew = torch.zeros(self.num_envs, device=self.device)
+        for k in self.active_terms:
+            term = REWARD_TABLE[k].func(s, self.cfg.rewards) * (self.weights[k] * self.dt)
+            self.episode_sums[k] += term
+            rew += term
+        terms = {k: f(s, self.cfg.terminations) for k, f in TERMINATION_TABLE.items()}
+        time_outs = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        failed = unstable.clone()
+        for k, v in terms.items():
+            if k in TIME_OUT_TERMS:
+                time_outs |= v
+            else:
+                failed |= v
+        dones = time_outs | failed
+        time_outs &= ~failed
+        rew = torch.where(unstable, torch.zeros_like(rew), rew)
+        self._state = s
+
+        extras = {"time_outs": time_outs, "log": {}}
+        reset_ids = dones.nonzero(as_tuple=False).flatten()
+        terminal_amp = self._amp_obs()
+        extras["terminal_amp"] = terminal_amp
+        if reset_ids.numel() > 0:
+            self._log_episodes(reset_ids, terms, unstable, extras["log"])
+            self._curriculum(reset_ids)
+            self._reset_envs(reset_ids)
+            self._state = self._build_state(advance=False)
+        refresh = self._depth_due(reset_ids)
+        self._compute_sensors(refresh)
+        self._obs = self._compute_obs()
+        return self._obs, rew, dones.float(), extras
+
+    # ------------------------------------------------------------------------------ actions
+
+    def _delayed(self, actions: torch.Tensor) -> torch.Tensor:
+        if not self.cfg.domain_rand.enabled:
+            return actions
+        self.action_history = torch.roll(self.action_history, 1, dims=1)
+        self.action_history[:, 0] = actions
+        return self.action_history[torch.arange(self.num_envs, device=self.device), self.delay_steps]
+
+    def _push(self) -> None:
+        self.push_timer -= self.dt
+        due = (self.push_timer <= 0).nonzero(as_tuple=False).flatten()
+        if due.numel() == 0:
+            return
+        dr = self.cfg.domain_rand
+        n = due.numel()
+        dv = (torch.rand(n, 2, generator=self.rng) * 2 - 1) * dr.push_vel
+        ids = due.cpu().numpy()
+        self.np_qvel[ids, 0:2] += dv.numpy()
+        lo, hi = dr.push_interval_s
+        self.push_timer[due] = lo + (hi - lo) * torch.rand(n, generator=self.rng).to(self.device)
+
+    def _unstable(self) -> torch.Tensor:
+        qpos, qvel = self.np_qpos, self.np_qvel
+        bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+        bad |= np.abs(qvel).max(axis=1) > self.cfg.max_joint_vel_sane
+        if bad.any():
+            ids = np.nonzero(bad)[0]
+            self.unstable_count += len(ids)
+            # Contain the damage before anything reads the state: reset to the standing keyframe now.
+            self.batch.reset(ids, keyframe=0)
+        return torch.from_numpy(bad).to(self.device)
+
+    # ------------------------------------------------------------------------------ commands
+
+    def _sample_commands(self, ids: torch.Tensor) -> None:
+        cc = self.cfg.commands
+        n = ids.numel()
+        u = torch.rand(n, 3, generator=self.rng).to(self.device)
+        lo = torch.tensor([cc.lin_vel_x[0], cc.lin_vel_y[0], cc.yaw_rate[0]], device=self.device)
+        hi = torch.tensor([cc.lin_vel_x[1], cc.lin_vel_y[1], cc.yaw_rate[1]], device=self.device)
+        cmd = lo + (hi - lo) * u
+        stand = torch.rand(n, generator=self.rng).to(self.device) < cc.standing_fraction
+        cmd[stand] = 0.0
+        self.commands[ids] = cmd
+        self._standing[ids] = stand
+
+    def _update_commands(self, s: MdpState) -> None:
+        cc = self.cfg.commands
+        if not (cc.heading_control and self.terrain.steer):
+            return
+        yaw = yaw_from_quat(self._pelvis_quat)
+        err = wrap_to_pi(self.target_heading - yaw)
+        yaw_cmd = (cc.heading_gain * err).clamp(cc.yaw_rate[0], cc.yaw_rate[1])
+        self.commands[:, 2] = torch.where(self._standing, torch.zeros_like(yaw_cmd), yaw_cmd)
+
+    # ------------------------------------------------------------------------------ resets
+
+    def _assign_tiles(self, ids: torch.Tensor, initial: bool = False) -> None:
+        t = self.terrain
+        n = ids.numel()
+        if initial:
+            max_lvl = min(self.cfg.terrain.max_init_level, t.num_rows - 1) if t.curriculum else t.num_rows - 1
+            self.levels[ids] = torch.randint(0, max_lvl + 1, (n,), generator=self.rng).to(self.device)
+            self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
+
+    def _curriculum(self, ids: torch.Tensor) -> None:
+        t = self.terrain
+        if not t.curriculum:
+            # Without a curriculum, envs move to a random tile at every reset.
+            n = ids.numel()
+            self.levels[ids] = torch.randint(0, t.num_rows, (n,), generator=self.rng).to(self.device)
+            self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
+            return
+        walked = (self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]).norm(dim=-1)
+        commanded = self.commands[ids, :2].norm(dim=-1) * self.episode_length_buf[ids].float() * self.dt
+        new = t.update_levels(self.levels[ids].cpu().numpy(), walked.cpu().numpy(), commanded.cpu().numpy(), self.np_rng)
+        self.levels[ids] = torch.as_tensor(new, device=self.device, dtype=torch.long)
+
+    def _reset_envs(self, ids: torch.Tensor) -> None:
+        n = ids.numel()
+        dev = self.device
+        spawn, heading, origin_h = self.terrain_t.tile_info(self.levels[ids], self.cols[ids])
+        yaw = heading + (torch.rand(n, generator=self.rng).to(dev) * 2 - 1) * self.cfg.init_yaw_noise
+        self.spawn_pos[ids] = spawn
+        self.target_heading[ids] = heading
+        self.tile_origin_height[ids] = origin_h
+        qpos = torch.zeros(n, self.model.nq, device=dev)
+        qpos[:, :3] = spawn
+        qpos[:, 2] += self.cfg.robot.init_height
+        qpos[:, 3:7] = quat_from_yaw(yaw)
+        noise = (torch.rand(n, 29, generator=self.rng).to(dev) * 2 - 1) * self.cfg.init_joint_noise
+        qpos[:, self.qpos_j] = self.q0 + noise
+        np_ids = ids.cpu().numpy()
+        self.batch.reset(np_ids, keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.np_qpos[np_ids] = qpos.cpu().double().numpy()
+        self.np_qvel[np_ids] = 0.0
+        self.np_ctrl[np_ids] = (self.q0 + noise).cpu().double().numpy()
+        self.batch.forward(np_ids, stage=mujoco.mjtStage.mjSTAGE_VEL)
+
+        self.episode_length_buf[ids] = 0
+        self.actions[ids] = 0.0
+        self.prev_actions[ids] = 0.0
+        self.action_history[ids] = 0.0
+        self.air_time[ids] = 0.0
+        self.contact_time[ids] = 0.0
+        self.last_air_time[ids] = 0.0
+        self.last_contact_time[ids] = 0.0
+        self.last_contact[ids] = False
+        self.depth_clock[ids] = 0.0
+        xpos = self._t(self.np_xpos[np_ids])
+        self.last_body_pos[ids] = xpos
+        self.last_body_vel[ids] = 0.0
+        self.body_acc[ids] = 0.0
+        self.ddq[ids] = 0.0
+        self.last_dq[ids] = self._t(self.np_qvel[np_ids])[:, self.dof_j]
+        self.proprio_hist[ids] = 0.0  # refilled with the first frame in _compute_obs
+        self._fresh[ids] = True
+        self._sample_commands(ids)
+        if self.cfg.domain_rand.enabled:
+            self._randomize(ids)
+
+    # ------------------------------------------------------------------------------ randomisation
+
+    def _setup_domain_rand(self) -> None:
+        if not self.cfg.domain_rand.enabled:
+            return
+        self.dr_mass = self.batch.expand("body_mass")
+        self.dr_ipos = self.batch.expand("body_ipos")
+        self.dr_friction = self.batch.expand("geom_friction")
+        self.dr_solref = self.batch.expand("geom_solref")
+        self.base_mass = self.model.body_mass.copy()
+        self.base_ipos = self.model.body_ipos.copy()
+        self.robot_geoms = np.nonzero(self.model.geom_contype == 2)[0]
+
+    def _randomize(self, ids: torch.Tensor) -> None:
+        dr = self.cfg.domain_rand
+        n = ids.numel()
+        np_ids = ids.cpu().numpy()
+        r = self.np_rng
+        torso = self.idx.torso
+        self.dr_mass[np_ids, torso] = self.base_mass[torso] + r.uniform(*dr.payload_kg, size=n)
+        self.dr_ipos[np_ids, torso] = self.base_ipos[torso] + r.uniform(*dr.com_offset_m, size=(n, 3))
+        mu = r.uniform(*dr.static_friction, size=n)
+        self.dr_friction[np.ix_(np_ids, self.robot_geoms, [0])] = mu[:, None, None]
+        # Restitution e -> damping ratio of MuJoCo's contact spring: ratio 1 is critically damped (e = 0).
+        e = r.uniform(*dr.restitution, size=n)
+        self.dr_solref[np.ix_(np_ids, self.robot_geoms, [1])] = np.clip(1.0 - e, 0.05, 1.0)[:, None, None]
+        self.batch.set_const(np_ids)
+        lo, hi = dr.motor_delay_steps
+        self.delay_steps[ids] = torch.randint(lo, hi + 1, (n,), generator=self.rng).to(self.device)
+        plo, phi = dr.push_interval_s
+        self.push_timer[ids] = plo + (phi - plo) * torch.rand(n, generator=self.rng).to(self.device)
+
+    # ------------------------------------------------------------------------------ sensors, obs
+
+    def _depth_due(self, reset_ids: torch.Tensor) -> torch.Tensor:
+        self.depth_clock += self.dt
+        due = self.depth_clock >= self.depth_period - 1e-9
+        self.depth_clock = torch.where(due, self.depth_clock - self.depth_period, self.depth_clock)
+        due[reset_ids] = True
+        return due
+
+    def _compute_sensors(self, depth_refresh: torch.Tensor) -> None:
+        pos = self._t(self.np_qpos[:, :3])
+        yaw = yaw_from_quat(self._t(self.np_qpos[:, 3:7]))
+        oc = self.cfg.observations
+        drift = None
+        if oc.noise:
+            drift = (torch.rand(self.num_envs, 3, generator=self.rng) * 2 - 1) * oc.scan_drift
+        self.scan_buf = self.scanner.compute(self.terrain, pos, yaw, drift=drift)
+        if self.depth_cam is not None and bool(depth_refresh.any()):
+            ids = depth_refresh.nonzero(as_tuple=False).flatten()
+            np_ids = ids.cpu().numpy()
+            d = self.depth_cam.render(self.terrain, self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3))
+            if self.cfg.domain_rand.enabled:
+                d = self.depth_cam.degrade(d, self.rng)
+            self.depth_buf[ids] = d.to(self.device)
+
+    def _frame(self) -> torch.Tensor:
+        s, oc = self._state, self.cfg.observations
+        ang, grav = s.torso_ang_vel, s.torso_gravity
+        q, dq = s.q - self.q0, s.dq
+        if oc.noise:
+            u = lambda x, a: x + (torch.rand(x.shape, generator=self.rng).to(x.device) * 2 - 1) * a  # noqa: E731
+            ang, grav, q, dq = u(ang, oc.noise_ang_vel), u(grav, oc.noise_gravity), u(q, oc.noise_joint_pos), u(dq, oc.noise_joint_vel)
+        return torch.cat([ang, grav, q, dq, self.actions, self.commands], dim=-1)
+
+    def _amp_obs(self) -> torch.Tensor:
+        s = self._state
+        return amp_descriptor(s.root_height_terrain, self._pelvis_quat, self._pelvis_lin_vel_w, self._pelvis_ang_vel_w, s.q, s.dq, self.q0)
+
+    def _compute_obs(self) -> TensorDict:
+        frame = self._frame()
+        hist = torch.roll(self.proprio_hist, -1, dims=1)
+        hist[:, -1] = frame
+        fresh = self._fresh
+        hist[fresh] = frame[fresh].unsqueeze(1).expand(-1, layout.HISTORY, -1)
+        self._fresh[:] = False
+        self.proprio_hist = hist
+        s = self._state
+        scan = self.scan_buf
+        oc = self.cfg.observations
+        if oc.noise:
+            scan = scan.clone()
+            scan[:, 2] += (torch.rand(scan[:, 2].shape, generator=self.rng) * 2 - 1) * oc.scan_noise_z
+            bad = torch.rand(scan[:, 2].shape, generator=self.rng) < oc.scan_corrupt_fraction
+            scan[:, 2] = torch.where(bad, (torch.rand(scan[:, 2].shape, generator=self.rng) * 2 - 1), scan[:, 2])
+        priv = torch.cat(
+            [quat_rotate_inverse(self._pelvis_quat, self._pelvis_lin_vel_w), s.root_height_terrain.unsqueeze(-1), s.foot_contact.float()],
+            dim=-1,
+        )
+        obs = {"proprio": hist.reshape(self.num_envs, -1), "height_scan": scan, "privileged": priv, "amp": self._amp_obs()}
+        if self.depth_cam is not None:
+            obs["depth"] = self.depth_buf
+        return TensorDict(obs, batch_size=[self.num_envs], device=self.device)
+
+    # ------------------------------------------------------------------------------ logging
+
+    def _log_episodes(self, ids, terms, unstable, log) -> None:
+        ep_s = self.episode_length_buf[ids].float().clamp(min=1) * self.dt
+        for k in self.active_terms:
+            log[f"Episode_Reward/{k}"] = (self.episode_sums[k][ids] / ep_s).mean()
+            self.episode_sums[k][ids] = 0.0
+        for k, v in terms.items():
+            log[f"Episode_Termination/{k}"] = v[ids].float().mean()
+        log["Episode_Termination/unstable_physics"] = unstable[ids].float().mean()
+        log["Physics/unstable_resets_total"] = torch.tensor(float(self.unstable_count))
+        if self.terrain.curriculum:
+            log["Curriculum/terrain_level"] = self.levels.float().mean()
+            hist = torch.bincount(self.levels, minlength=self.terrain.num_rows).float() / self.num_envs
+            for lvl in range(self.terrain.num_rows):
+                log[f"Curriculum/level_{lvl}_fraction"] = hist[lvl]

@@ -1,0 +1,75 @@
+"""Termination conditions of the paper's Appendix C.3, one small function each.
+
+Each maps ``(state: MdpState, p: TerminationParams) -> BoolTensor[B]``. ``TERMINATION_TABLE`` lists
+them in the paper's order; ``time_out`` and ``out_of_terrain`` are reported to PPO as time-outs (bootstrapped).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+
+from taga.envs.mdp.state import MdpState
+
+
+@dataclass(kw_only=True)
+class TerminationParams:
+    """Thresholds of Appendix C.3 (all given by the paper)."""
+
+    episode_length_s: float = 20.0
+    """Maximum episode length [s]."""
+    illegal_contact_force: float = 1.0
+    """Contact force on a monitored non-foot link that ends the episode [N]."""
+    max_tilt: float = 0.8
+    """Angle between the torso-frame gravity and the downward axis that ends the episode [rad]."""
+    min_root_height_origin: float = 0.5
+    """Pelvis height above the terrain origin (the tile's lowest walkable surface) below which the episode ends [m]."""
+    min_root_clearance: float = 0.2
+    """Pelvis height above the local terrain below which the episode ends [m]."""
+    foot_contact_force: float = 1.0
+    """A foot is in contact above this force [N] (for the hip-acceleration check)."""
+    max_hip_acc: float = 225.0
+    """Hip-pitch link acceleration while its foot is in contact that ends the episode [m/s^2]."""
+
+
+Cond = Callable[[MdpState, TerminationParams], torch.Tensor]
+
+
+def time_out(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    return s.episode_time >= p.episode_length_s - 1e-6
+
+
+def out_of_terrain(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    return s.out_of_bounds
+
+
+def illegal_contact(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    return (s.illegal_force > p.illegal_contact_force).any(dim=-1)
+
+
+def bad_orientation(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    cos = (-s.torso_gravity[:, 2]).clamp(-1.0, 1.0)
+    return torch.acos(cos) > p.max_tilt
+
+
+def low_height(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    return (s.root_height_origin < p.min_root_height_origin) | (s.root_height_terrain < p.min_root_clearance)
+
+
+def hip_impact(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    in_contact = s.foot_force.norm(dim=-1) > p.foot_contact_force
+    return (in_contact & (s.hip_pitch_acc > p.max_hip_acc)).any(dim=-1)
+
+
+TERMINATION_TABLE: dict[str, Cond] = {
+    "time_out": time_out,
+    "out_of_terrain": out_of_terrain,
+    "illegal_contact": illegal_contact,
+    "bad_orientation": bad_orientation,
+    "low_height": low_height,
+    "hip_impact": hip_impact,
+}
+TIME_OUT_TERMS = ("time_out", "out_of_terrain")
+"""Truncations, not failures (paper item 1: timeout and terrain boundary): PPO bootstraps them."""

@@ -1,0 +1,171 @@
+"""Task registry: a task is a factory returning the env config and the rsl-rl train config.
+
+The train config is rsl-rl's plain dict; models and the algorithm are named by ``"module:Class"``
+strings, so swapping them changes no runner code. The numbers of the paper's training table
+(tab:training_hyperparameters) live in ``PpoCfg``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from taga.envs.config import EnvCfg, TerrainCfg
+
+
+@dataclass(kw_only=True)
+class PpoCfg:
+    """PPO hyperparameters of tab:training_hyperparameters (stage-2 values in the *_stage2 fields)."""
+
+    num_steps_per_env: int = 24
+    """Rollout length (paper: 24)."""
+    num_learning_epochs: int = 5
+    """PPO epochs (paper: 5)."""
+    num_mini_batches: int = 10
+    """Mini-batches per epoch (paper: 10)."""
+    learning_rate: float = 1.0e-3
+    """Learning rate (paper: 1e-3)."""
+    schedule: str = "adaptive"
+    """Learning-rate schedule (paper: adaptive, on the KL divergence)."""
+    desired_kl: float = 0.01
+    """Target KL of the adaptive schedule (the paper does not give it; rsl-rl's default)."""
+    gamma: float = 0.99
+    """Discount factor (paper: 0.99)."""
+    lam: float = 0.95
+    """GAE lambda (paper: 0.95)."""
+    clip_param: float = 0.2
+    """PPO clipping coefficient (paper: 0.2)."""
+    value_loss_coef: float = 1.0
+    """Value loss coefficient c_v (paper: 1.0)."""
+    entropy_coef: float = 0.005
+    """Entropy coefficient c_e, stage 1 (paper: 0.005)."""
+    entropy_coef_stage2: float = 0.002
+    """Entropy coefficient c_e, stage 2 (paper: 0.002)."""
+    max_grad_norm: float = 1.0
+    """Gradient clipping norm (paper: 1.0)."""
+    init_noise_std: float = 1.0
+    """Initial action standard deviation of the Gaussian policy."""
+
+    def algorithm_dict(self, stage: int) -> dict:
+        return {
+            "num_learning_epochs": self.num_learning_epochs,
+            "num_mini_batches": self.num_mini_batches,
+            "learning_rate": self.learning_rate,
+            "schedule": self.schedule,
+            "desired_kl": self.desired_kl,
+            "gamma": self.gamma,
+            "lam": self.lam,
+            "clip_param": self.clip_param,
+            "value_loss_coef": self.value_loss_coef,
+            "entropy_coef": self.entropy_coef if stage == 1 else self.entropy_coef_stage2,
+            "max_grad_norm": self.max_grad_norm,
+            "use_clipped_value_loss": True,
+        }
+
+
+@dataclass(kw_only=True)
+class TaskCfg:
+    """A task: env config, train config (rsl-rl dict) and the actor variant it trains."""
+
+    name: str
+    """Registry name."""
+    env: EnvCfg
+    """The env."""
+    train: dict
+    """rsl-rl train config (OnPolicyRunner's train_cfg)."""
+    variant: str = "mlp"
+    """Actor variant: 'mlp', 'taga', 'fullscan', 'inactive_gaze', 'hs_only' (checked on checkpoint load)."""
+    ppo: PpoCfg = field(default_factory=PpoCfg)
+    """PPO numbers the train dict was built from."""
+
+
+def _stage_env(env: EnvCfg, stage: int) -> EnvCfg:
+    """Stage 2 (paper C.4): observation noise, depth degradation and dynamics randomisation on."""
+    env.stage = stage
+    env.observations.noise = stage == 2
+    env.domain_rand.enabled = stage == 2
+    return env
+
+
+def _distribution(ppo: PpoCfg) -> dict:
+    return {"class_name": "GaussianDistribution", "init_std": ppo.init_noise_std, "std_type": "scalar"}
+
+
+def _train_dict(ppo: PpoCfg, stage: int, actor: dict, critic: dict, algorithm_class: str, extra_alg: dict, obs_groups: dict) -> dict:
+    alg = {"class_name": algorithm_class, **ppo.algorithm_dict(stage), **extra_alg}
+    return {
+        "num_steps_per_env": ppo.num_steps_per_env,
+        "save_interval": 50,
+        "obs_groups": obs_groups,
+        "actor": actor,
+        "critic": critic,
+        "algorithm": alg,
+        "run_name": "",
+        "logger": "tensorboard",
+        "check_for_nan": True,
+    }
+
+
+def g1_mlp(stage: int = 1) -> TaskCfg:
+    """The foundation's baseline: rsl-rl MLP actor (proprio) and MLP critic (proprio + privileged + scan-free), plain PPO."""
+    ppo = PpoCfg()
+    env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="flat", curriculum=False)), stage)
+    env.observations.depth = False
+    mlp = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}
+    actor = {**mlp, "distribution_cfg": _distribution(ppo)}
+    critic = dict(mlp)
+    groups = {"actor": ["proprio"], "critic": ["proprio", "privileged"]}
+    train = _train_dict(ppo, stage, actor, critic, "rsl_rl.algorithms:PPO", {}, groups)
+    return TaskCfg(name="g1_mlp", env=env, train=train, variant="mlp", ppo=ppo)
+
+
+def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True) -> TaskCfg:
+    """TAGA on the curriculum terrain grid: TAGA actor, asymmetric critic, TagaPPO with AMP, CMoE, L_roi, symmetry."""
+    ppo = PpoCfg()
+    env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="grid", curriculum=True)), stage)
+    env.observations.depth = variant != "hs_only"
+    actor_groups = ["proprio", "height_scan"] + (["depth"] if env.observations.depth else [])
+    actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "distribution_cfg": _distribution(ppo)}
+    critic = {"class_name": "taga.modules.critic:TagaCritic"}
+    groups = {"actor": actor_groups, "critic": ["privileged", "proprio", "height_scan"]}
+    from taga.algorithms.cmoe import CmoeCfg
+    from taga.algorithms.amp import AmpCfg
+
+    extra = {
+        "amp_cfg": AmpCfg().to_dict() if amp else None,
+        "cmoe_cfg": CmoeCfg().to_dict(),
+        "roi_loss_coef": 1.0,
+        "symmetry_cfg": {
+            "use_data_augmentation": True,
+            "use_mirror_loss": False,
+            "data_augmentation_func": "taga.algorithms.symmetry:g1_data_augmentation",
+        },
+    }
+    train = _train_dict(ppo, stage, actor, critic, "taga.algorithms.taga_ppo:TagaPPO", extra, groups)
+    return TaskCfg(name="g1_taga", env=env, train=train, variant=variant, ppo=ppo)
+
+
+TASKS: dict[str, Callable[..., TaskCfg]] = {
+    "g1_taga": g1_taga,
+    "g1_mlp": g1_mlp,
+}
+
+
+def get_task(name: str, **kwargs) -> TaskCfg:
+    if name not in TASKS:
+        raise KeyError(f"unknown task '{name}'; known tasks: {sorted(TASKS)}")
+    return TASKS[name](**kwargs)
+
+
+def apply_overrides(cfg, overrides: dict) -> None:
+    """Set config fields by name; nested fields as 'section__field' (e.g. terrain__kind='grid')."""
+    for key, value in overrides.items():
+        obj = cfg
+        parts = key.split("__")
+        for p in parts[:-1]:
+            if not hasattr(obj, p):
+                raise KeyError(f"unknown config section '{p}' in override '{key}'")
+            obj = getattr(obj, p)
+        if not hasattr(obj, parts[-1]):
+            raise KeyError(f"unknown config field '{parts[-1]}' in override '{key}'")
+        setattr(obj, parts[-1], value)

@@ -1,0 +1,110 @@
+"""Train a TAGA policy: `python train.py --task g1_taga` (see README for the flags)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import torch
+
+from taga.envs.g1_env import G1TagaEnv
+from taga.runner import TagaRunner
+from taga.tasks import TASKS, apply_overrides, get_task
+
+CPU_DEFAULTS = {"num_envs": 64, "max_iterations": 1500}
+"""Defaults on a CPU (a 2-core laptop-sized machine); the paper's scale is for GPUs."""
+GPU_DEFAULTS = {"num_envs": 4096, "max_iterations": 30000}
+"""Defaults on CUDA (paper: 30k iterations, then 10k of fine-tuning)."""
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--task", default="g1_taga", choices=sorted(TASKS))
+    p.add_argument("--num_envs", type=int, default=None, help="parallel envs (CPU default 64)")
+    p.add_argument("--max_iterations", type=int, default=None, help="PPO iterations (CPU default 1500)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--stage", type=int, choices=(1, 2), default=1, help="2 = fine-tuning with randomisation (needs --checkpoint)")
+    p.add_argument("--resume", action="store_true", help="continue from --checkpoint (or the newest in --log_dir)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint to resume from / fine-tune")
+    p.add_argument("--log_dir", default=None, help="default logs/<task>/<time>")
+    p.add_argument("--terrain", default=None, help="override the terrain kind: flat, rough, grid")
+    p.add_argument("--num_threads", type=int, default=None, help="torch threads (default: all cores)")
+    p.add_argument("--save_interval", type=int, default=None)
+    # Ablations (paper Table 1)
+    p.add_argument("--fullscan", action="store_true", help="TAGA-FullScan: no gaze, attention over all 441 scan points")
+    p.add_argument("--inactive-gaze", dest="inactive_gaze", action="store_true", help="TAGA-InactiveGaze: fixed ROI")
+    p.add_argument("--hs-only", dest="hs_only", action="store_true", help="TAGA-HSOnly: no depth")
+    p.add_argument("--no-amp", dest="no_amp", action="store_true", help="TAGA-NoAMP: no discriminator, no style reward")
+    p.add_argument("--motion-dir", dest="motion_dir", default=None, help="folder of reference clips (CSV / npz) for AMP")
+    return p.parse_args(argv)
+
+
+def variant_from_args(args) -> str:
+    chosen = [n for n in ("fullscan", "inactive_gaze", "hs_only") if getattr(args, n)]
+    if len(chosen) > 1:
+        raise SystemExit(f"choose at most one of --fullscan, --inactive-gaze, --hs-only (got {chosen})")
+    return chosen[0] if chosen else "taga"
+
+
+def build(args):
+    variant = variant_from_args(args)
+    if args.task == "g1_taga":
+        task = get_task(args.task, stage=args.stage, variant=variant, amp=not args.no_amp)
+    else:
+        if variant != "taga" or args.no_amp:
+            raise SystemExit(f"ablation flags apply to g1_taga only, not to {args.task}")
+        task = get_task(args.task, stage=args.stage)
+    if args.terrain:
+        apply_overrides(task.env, {"terrain__kind": args.terrain})
+    if args.motion_dir:
+        amp_cfg = task.train["algorithm"].get("amp_cfg")
+        if amp_cfg is None:
+            raise SystemExit("--motion-dir needs AMP (drop --no-amp)")
+        amp_cfg["motion_dir"] = args.motion_dir
+    if args.save_interval:
+        task.train["save_interval"] = args.save_interval
+    return task
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    if args.num_threads:
+        torch.set_num_threads(args.num_threads)
+    defaults = GPU_DEFAULTS if args.device.startswith("cuda") else CPU_DEFAULTS
+    num_envs = args.num_envs or defaults["num_envs"]
+    iters = args.max_iterations or defaults["max_iterations"]
+    if args.stage == 2 and not args.checkpoint:
+        raise SystemExit("--stage 2 fine-tunes a stage-1 policy: pass --checkpoint")
+    task = build(args)
+    log_dir = args.log_dir or os.path.join("logs", task.name, time.strftime("%Y-%m-%d_%H-%M-%S") + f"_stage{args.stage}_{task.variant}")
+
+    env = G1TagaEnv(task.env, num_envs=num_envs, device=args.device, seed=args.seed)
+    meta = {"task": task.name, "variant": task.variant, "stage": args.stage}
+    runner = TagaRunner(env, task.train, log_dir=log_dir, device=args.device, meta=meta)
+    if args.checkpoint or args.resume:
+        ckpt = args.checkpoint or newest_checkpoint(log_dir)
+        # Fine-tuning starts a new optimiser schedule from the stage-1 weights.
+        load_cfg = None if args.stage == 1 else {"actor": True, "critic": True, "optimizer": False, "iteration": False, "rnd": False}
+        runner.load(ckpt, load_cfg=load_cfg)
+        print(f"loaded {ckpt}")
+    try:
+        runner.learn(num_learning_iterations=iters, init_at_random_ep_len=True)
+    except KeyboardInterrupt:
+        path = os.path.join(log_dir, f"model_{runner.current_learning_iteration}_interrupted.pt")
+        runner.save(path)
+        print(f"\ninterrupted: saved {path}")
+
+
+def newest_checkpoint(log_dir: str) -> str:
+    if not os.path.isdir(log_dir):
+        raise SystemExit(f"--resume without --checkpoint needs an existing --log_dir, {log_dir} does not exist")
+    pts = [f for f in os.listdir(log_dir) if f.startswith("model_") and f.endswith(".pt")]
+    if not pts:
+        raise SystemExit(f"no checkpoint in {log_dir}")
+    return os.path.join(log_dir, max(pts, key=lambda f: os.path.getmtime(os.path.join(log_dir, f))))
+
+
+if __name__ == "__main__":
+    main()
