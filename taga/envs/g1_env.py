@@ -28,7 +28,7 @@ from taga.envs.mdp.state import MdpState
 from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
 from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
 from taga.envs.scene import SceneTerrain, build_scene_terrain
-from taga.envs.sensors import DepthCamera, DepthCameraCfg, HeightScanCfg, HeightScanner
+from taga.envs.sensors import DepthCamera, DepthCameraCfg, DepthDegradeCfg, HeightScanCfg, degrade_depth, height_scan
 
 GRAVITY = 9.81
 
@@ -75,8 +75,10 @@ class G1TagaEnv(VecEnv):
         self._sensor_cols()
 
         # ---- sensors
-        self.scanner = HeightScanner(HeightScanCfg(), num_envs)
-        self.depth_cam = DepthCamera(DepthCameraCfg(), num_envs) if cfg.observations.depth else None
+        self.scan_cfg = HeightScanCfg()
+        self.scan_offsets = self.scan_cfg.grid_offsets()
+        self.depth_cam = DepthCamera(DepthCameraCfg(), self.terrain.heightmap) if cfg.observations.depth else None
+        self.depth_degrade = DepthDegradeCfg()
         self.depth_period = 1.0 / cfg.observations.depth_rate_hz
 
         # ---- buffers
@@ -98,9 +100,12 @@ class G1TagaEnv(VecEnv):
         self.last_air_time = z(B, 2)
         self.last_contact_time = z(B, 2)
         self.last_contact = torch.zeros(B, 2, dtype=torch.bool, device=dev)
-        self.depth_buf = torch.ones(B, *layout.DEPTH_SHAPE, device=dev)
+        # Sensor outputs are written in place by the compiled kernels into CPU buffers.
+        self._depth_cpu = torch.ones(B, *layout.DEPTH_SHAPE)
+        self._scan_cpu = torch.zeros(B, *layout.SCAN_SHAPE)
+        self.depth_buf = self._depth_cpu.to(dev)
+        self.scan_buf = self._scan_cpu.to(dev)
         self.depth_clock = torch.zeros(B, device=dev)
-        self.scan_buf = z(B, *layout.SCAN_SHAPE)
         self.spawn_pos = z(B, 3)
         self.tile_origin_height = z(B)
         self.episode_sums = {k: z(B) for k in self.active_terms}
@@ -162,7 +167,7 @@ class G1TagaEnv(VecEnv):
     # ------------------------------------------------------------------------------ state reading
 
     def _t(self, a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(a).to(self.device, torch.float32)
+        return torch.from_numpy(np.asarray(a, dtype=np.float32)).to(self.device)
 
     def _build_state(self, advance: bool = True) -> MdpState:
         """Read the batched arrays once and derive every quantity the MDP terms use.
@@ -260,6 +265,18 @@ class G1TagaEnv(VecEnv):
         return self._obs
 
     def step(self, actions: torch.Tensor):
+        # The step path's tensors are small (B x 29): torch's intra-op threads would only fight MuJoCo's
+        # physics threads for the cores, so the step runs torch on one thread (restored afterwards).
+        threads = torch.get_num_threads()
+        if threads != 1 and self.device.type == "cpu":
+            torch.set_num_threads(1)
+        try:
+            return self._step(actions)
+        finally:
+            if threads != 1 and self.device.type == "cpu":
+                torch.set_num_threads(threads)
+
+    def _step(self, actions: torch.Tensor):
         actions = actions.to(self.device, torch.float32)
         if actions.shape != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must be ({self.num_envs}, {self.num_actions}), got {tuple(actions.shape)}")
@@ -473,20 +490,31 @@ class G1TagaEnv(VecEnv):
         return due
 
     def _compute_sensors(self, depth_refresh: torch.Tensor) -> None:
-        pos = self._t(self.np_qpos[:, :3])
-        yaw = yaw_from_quat(self._t(self.np_qpos[:, 3:7]))
-        oc = self.cfg.observations
+        hm, oc = self.terrain.heightmap, self.cfg.observations
+        yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
         drift = None
         if oc.noise:
-            drift = (torch.rand(self.num_envs, 3, generator=self.rng) * 2 - 1) * oc.scan_drift
-        self.scan_buf = self.scanner.compute(self.terrain, pos, yaw, drift=drift)
-        if self.depth_cam is not None and bool(depth_refresh.any()):
-            ids = depth_refresh.nonzero(as_tuple=False).flatten()
-            np_ids = ids.cpu().numpy()
-            d = self.depth_cam.render(self.terrain, self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3))
-            if self.cfg.domain_rand.enabled:
-                d = self.depth_cam.degrade(d, self.rng)
-            self.depth_buf[ids] = d.to(self.device)
+            drift = ((torch.rand(self.num_envs, 2, generator=self.rng) * 2 - 1) * oc.scan_drift).numpy()
+        height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets, self._scan_cpu.numpy(), drift=drift)
+        self.scan_buf = self._scan_cpu.to(self.device, copy=True)
+        if self.depth_cam is None or not bool(depth_refresh.any()):
+            return
+        cam_pos, cam_rot = self.np_cam_pos[:, 0], self.np_cam_mat[:, 0].reshape(-1, 3, 3)
+        if bool(depth_refresh.all()):
+            ids = None
+            self.depth_cam.render(cam_pos, cam_rot, self._depth_cpu.numpy())
+            fresh = self._depth_cpu
+        else:
+            ids = depth_refresh.cpu().nonzero(as_tuple=False).flatten()
+            np_ids = ids.numpy()
+            fresh = torch.from_numpy(self.depth_cam.render(cam_pos[np_ids], cam_rot[np_ids]))
+        if self.cfg.domain_rand.enabled:
+            fresh = degrade_depth(fresh, self.rng, self.depth_degrade)
+        if ids is None:
+            self._depth_cpu.copy_(fresh)
+        else:
+            self._depth_cpu[ids] = fresh
+        self.depth_buf = self._depth_cpu.to(self.device, copy=True)
 
     def _frame(self) -> torch.Tensor:
         s, oc = self._state, self.cfg.observations

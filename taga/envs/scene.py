@@ -1,0 +1,123 @@
+"""The env's view of the terrain: one heightmap (from the ``terrains`` package) baked into MuJoCo hfields
+(one per tile), the per-tile metadata resets and the curriculum use, and batched torch look-ups.
+
+The heightmap is the single source of truth: physics collides with hfields cut from it, the sensors
+(height scan, depth) and every terrain-dependent reward and termination read the same array.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import torch
+
+import terrains
+from taga.envs.config import TerrainCfg
+from taga.envs.hfield import add_heightmap_hfields
+from taga.envs.robot import ROBOT_CONTYPE, TERRAIN_CONTYPE
+from taga.envs.sensors import Heightmap
+
+WALKABLE_ABOVE_FLOOR = 0.25
+"""A cell counts as walkable surface (not a pit floor) when it is this far above the tiles' floor [m]."""
+BOUNDS_MARGIN = 0.5
+"""The pelvis leaves the valid terrain this close to the map's edge [m]."""
+
+
+def _terrain_map(cfg: TerrainCfg) -> terrains.TerrainMap:
+    kind = cfg.kind
+    if kind == "flat":
+        return terrains.generate_grid(terrains.flat_grid_cfg(num_rows=4, num_cols=4), seed=cfg.seed)
+    if kind == "rough":
+        return terrains.generate_grid(terrains.rough_grid_cfg(num_rows=cfg.num_rows), seed=cfg.seed)
+    if kind == "grid":
+        return terrains.generate_grid(terrains.TerrainGridCfg(num_rows=cfg.num_rows, num_cols=cfg.num_cols), seed=cfg.seed)
+    if kind.startswith("eval:"):
+        name = kind.split(":", 1)[1]
+        if name not in terrains.EVAL_SET_NAMES:
+            raise ValueError(f"unknown evaluation set '{name}'; known: {list(terrains.EVAL_SET_NAMES)}")
+        return terrains.make_eval_set(name, seed=cfg.seed)
+    raise ValueError(f"unknown terrain kind '{kind}': use flat, rough, grid or eval:<{'|'.join(terrains.EVAL_SET_NAMES)}>")
+
+
+class SceneTerrain:
+    """A TerrainMap plus what the env derives from it once."""
+
+    def __init__(self, cfg: TerrainCfg, tmap: terrains.TerrainMap):
+        self.cfg = cfg
+        self.map = tmap
+        self.heightmap = Heightmap(np.ascontiguousarray(tmap.heights, np.float32), tmap.cell_size, tuple(tmap.origin))
+        self.num_rows, self.num_cols = tmap.num_rows, tmap.num_cols
+        self.curriculum = bool(cfg.curriculum and cfg.kind == "grid")
+        self.steer = cfg.kind != "flat"
+        self.tile_length = float(tmap.tile_cells[0] * tmap.cell_size)
+        floor = float(tmap.heights.min())
+        nx, ny = tmap.tile_cells
+        b = tmap.border_cells
+        # Terrain origin of each tile: its lowest walkable surface (pit floors excluded).
+        origin_h = np.zeros((self.num_rows, self.num_cols), np.float32)
+        for r in range(self.num_rows):
+            for c in range(self.num_cols):
+                tile = tmap.heights[b + r * nx: b + (r + 1) * nx, b + c * ny: b + (c + 1) * ny]
+                walk = tile[tile > floor + WALKABLE_ABOVE_FLOOR]
+                origin_h[r, c] = walk.min() if walk.size else tile.min()
+        self.origin_height = origin_h
+
+    def add_to_spec(self, spec: mujoco.MjSpec) -> list[str]:
+        hm = self.heightmap
+        if self.map.tile_cells[0] != self.map.tile_cells[1]:
+            raise ValueError(f"square tiles expected, got {self.map.tile_cells}")
+        return add_heightmap_hfields(
+            spec, hm.heights, hm.cell_size, hm.origin, self.map.tile_cells[0],
+            geom_kwargs={"contype": TERRAIN_CONTYPE, "conaffinity": ROBOT_CONTYPE},
+        )
+
+    def update_levels(self, levels, walked, commanded, rng) -> np.ndarray:
+        return terrains.update_levels(levels, walked, commanded, self.tile_length, self.num_rows, rng)
+
+    def to_torch(self, device) -> "TerrainTensors":
+        hm = self.heightmap
+        x0, x1, y0, y1 = hm.extent
+        return TerrainTensors(
+            heights=torch.as_tensor(hm.heights, device=device),
+            cell_size=hm.cell_size,
+            origin=torch.tensor(hm.origin, dtype=torch.float32, device=device),
+            bounds=(x0 + BOUNDS_MARGIN, x1 - BOUNDS_MARGIN, y0 + BOUNDS_MARGIN, y1 - BOUNDS_MARGIN),
+            spawn=torch.as_tensor(self.map.spawn, dtype=torch.float32, device=device),
+            heading=torch.as_tensor(self.map.heading, dtype=torch.float32, device=device),
+            origin_height=torch.as_tensor(self.origin_height, device=device),
+        )
+
+
+@dataclass
+class TerrainTensors:
+    """Batched torch look-ups into the heightmap and the tile tables (no per-env Python)."""
+
+    heights: torch.Tensor
+    cell_size: float
+    origin: torch.Tensor
+    bounds: tuple[float, float, float, float]
+    spawn: torch.Tensor
+    heading: torch.Tensor
+    origin_height: torch.Tensor
+
+    def height_at(self, xy: torch.Tensor) -> torch.Tensor:
+        """Terrain height under (..., 2) world points (border cells extend outward)."""
+        nx, ny = self.heights.shape
+        ij = torch.floor((xy - self.origin) / self.cell_size).long()
+        i = ij[..., 0].clamp(0, nx - 1)
+        j = ij[..., 1].clamp(0, ny - 1)
+        return self.heights[i, j]
+
+    def out_of_bounds(self, xy: torch.Tensor) -> torch.Tensor:
+        x0, x1, y0, y1 = self.bounds
+        return (xy[..., 0] < x0) | (xy[..., 0] > x1) | (xy[..., 1] < y0) | (xy[..., 1] > y1)
+
+    def tile_info(self, rows: torch.Tensor, cols: torch.Tensor):
+        """(spawn (n, 3), heading (n,), origin height (n,)) of the given tiles."""
+        return self.spawn[rows, cols], self.heading[rows, cols], self.origin_height[rows, cols]
+
+
+def build_scene_terrain(cfg: TerrainCfg) -> SceneTerrain:
+    return SceneTerrain(cfg, _terrain_map(cfg))
