@@ -97,7 +97,7 @@ def draw(out: str, seed: int, px_per_m: float) -> None:
     canvas[y0 + bh + 10:y0 + bh + 30, x0:x0 + 20] = 0
     text(canvas, "floor", (x0 + 25, y0 + bh + 25), 0.4)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    if not cv2.imwrite(out, canvas):
+    if not cv2.imwrite(out, canvas, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise OSError(f"could not write {out}")
     print(f"wrote {out} ({canvas.shape[1]}x{canvas.shape[0]} px)")
 
