@@ -91,8 +91,9 @@ class TerrainCfg:
     evaluation set name ('eval:gaps', 'eval:stepping_stones', 'eval:beam', 'eval:high_platform', 'eval:c1', 'eval:c2')."""
     num_rows: int = 10
     """Grid rows = difficulty levels (paper: 10)."""
-    num_cols: int = 10
-    """Grid columns, allocated to terrain types by their sampling proportions."""
+    num_cols: int = 20
+    """Grid columns, allocated to terrain types by their sampling proportions (20 keeps stepping stones
+    at their 0.3 share while every other type still gets a column)."""
     curriculum: bool = True
     """Move envs between levels by walking distance (grid only)."""
     max_init_level: int = 2

@@ -85,6 +85,8 @@ class G1TagaEnv(VecEnv):
         B = num_envs
         z = lambda *s: torch.zeros(*s, device=dev)  # noqa: E731
         self.episode_length_buf = torch.zeros(B, dtype=torch.long, device=dev)
+        self.sim_steps = torch.zeros(B, dtype=torch.long, device=dev)
+        """Policy steps since each env's physics was last reset (rsl-rl may randomise episode_length_buf)."""
         self.actions = z(B, 29)
         self.prev_actions = z(B, 29)
         self.commands = z(B, 3)
@@ -136,6 +138,7 @@ class G1TagaEnv(VecEnv):
         self.np_xpos, self.np_xquat = b.bind("xpos"), b.bind("xquat")
         self.np_force = b.bind("actuator_force")
         self.np_cam_pos, self.np_cam_mat = b.bind("cam_xpos"), b.bind("cam_xmat")
+        self.np_time = b.bind("time")
 
     def _sensor_cols(self) -> None:
         s = self.idx.sensor
@@ -289,6 +292,7 @@ class G1TagaEnv(VecEnv):
             self._push()
         self.batch.step(nstep=self.cfg.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
         self.episode_length_buf += 1
+        self.sim_steps += 1
 
         unstable = self._unstable()
         s = self._build_state()
@@ -352,6 +356,10 @@ class G1TagaEnv(VecEnv):
         qpos, qvel = self.np_qpos, self.np_qvel
         bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
         bad |= np.abs(qvel).max(axis=1) > self.cfg.max_joint_vel_sane
+        # MuJoCo resets a sim whose state blew up (its 'simulation is unstable' warning) and restarts its
+        # clock: a sim clock behind the env's episode clock gives that away.
+        expected = self.sim_steps.cpu().numpy() * self.dt
+        bad |= self.np_time < expected - 0.5 * self.cfg.robot.timestep
         if bad.any():
             ids = np.nonzero(bad)[0]
             self.unstable_count += len(ids)
@@ -427,6 +435,7 @@ class G1TagaEnv(VecEnv):
         self.batch.forward(np_ids, stage=mujoco.mjtStage.mjSTAGE_VEL)
 
         self.episode_length_buf[ids] = 0
+        self.sim_steps[ids] = 0
         self.actions[ids] = 0.0
         self.prev_actions[ids] = 0.0
         self.action_history[ids] = 0.0

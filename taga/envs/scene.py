@@ -21,6 +21,9 @@ from taga.envs.sensors import Heightmap
 
 WALKABLE_ABOVE_FLOOR = 0.25
 """A cell counts as walkable surface (not a pit floor) when it is this far above the tiles' floor [m]."""
+HFIELD_TILE_CELLS = 160
+"""Edge of one MuJoCo hfield in cells (8 m at 5 cm), independent of the terrain's own tiles: DESIGN.md
+measured per-tile hfields ~20% faster than one huge one; the last hfield of a row may be partial."""
 BOUNDS_MARGIN = 0.5
 """The pelvis leaves the valid terrain this close to the map's edge [m]."""
 
@@ -66,10 +69,8 @@ class SceneTerrain:
 
     def add_to_spec(self, spec: mujoco.MjSpec) -> list[str]:
         hm = self.heightmap
-        if self.map.tile_cells[0] != self.map.tile_cells[1]:
-            raise ValueError(f"square tiles expected, got {self.map.tile_cells}")
         return add_heightmap_hfields(
-            spec, hm.heights, hm.cell_size, hm.origin, self.map.tile_cells[0],
+            spec, hm.heights, hm.cell_size, hm.origin, HFIELD_TILE_CELLS,
             geom_kwargs={"contype": TERRAIN_CONTYPE, "conaffinity": ROBOT_CONTYPE},
         )
 

@@ -1,0 +1,166 @@
+"""The G1 model and the batched env: shapes, frames, resets, failure containment, the VecEnv contract."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from taga.common import g1, layout
+from taga.common.amp import AMP_DIM
+from taga.envs import make_env
+from taga.envs.robot import G1RobotCfg, build_g1_spec, find_g1_urdf
+
+
+@pytest.fixture(scope="module")
+def model():
+    spec = build_g1_spec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[10, 10, 0.1], contype=1, conaffinity=2)
+    return spec.compile()
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env("g1_mlp", 4, seed=1)
+
+
+def test_urdf_comes_from_the_installed_distribution():
+    path = find_g1_urdf()
+    assert path.endswith("g1_29dof_rev_1_0.urdf") and "example-robot-data" in path
+
+
+def test_model_has_the_g1_layout(model):
+    assert model.nu == 29 and model.nq == 36 and model.nv == 35
+    assert model.opt.timestep == 0.005
+    assert model.body_mass.sum() == pytest.approx(33.34, abs=0.01)
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(model.nu)]
+    assert tuple(names) == g1.JOINT_NAMES
+    cfg = G1RobotCfg()
+    knee = names.index("left_knee_joint")
+    assert model.actuator_gainprm[knee, 0] == pytest.approx(cfg.armature["left_knee_joint"] * (2 * math.pi * 10) ** 2)
+    assert model.actuator_biasprm[knee, 2] == pytest.approx(-cfg.kd("left_knee_joint"))
+    assert model.actuator_forcerange[knee].tolist() == [-139.0, 139.0]  # URDF effort limit
+
+
+def test_camera_looks_forward_and_down(model):
+    d = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, d, 0)
+    mujoco.mj_forward(model, d)
+    look = -d.cam_xmat[0].reshape(3, 3)[:, 2]
+    pitch = math.atan2(-look[2], look[0])
+    assert look[0] > 0 and look[2] < 0
+    assert pitch == pytest.approx(0.8308, abs=1e-3)
+    assert d.cam_xpos[0][2] > 1.1  # on the torso, above the pelvis
+
+
+def test_robot_collides_with_terrain_only(model):
+    robot = model.geom_contype == 2
+    assert robot.sum() == model.ngeom - 1
+    assert (model.geom_conaffinity[robot] == 1).all()  # robot-robot: (2 & 1) == 0, no self collision
+
+
+def test_pd_holds_the_standing_pose_briefly(model):
+    d = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, d, 0)
+    for _ in range(40):  # 0.2 s
+        mujoco.mj_step(model, d)
+    q = d.qpos[7:]
+    # Soft armature-based gains: the knees sag ~0.16 rad under the body weight, no joint runs away.
+    assert np.abs(q - g1.default_joint_pos().numpy()).max() < 0.25
+    assert d.qpos[2] > 0.7
+
+
+def test_observation_groups_and_spaces(env):
+    obs = env.get_observations()
+    B = env.num_envs
+    assert obs["proprio"].shape == (B, layout.PROPRIO_DIM)
+    assert obs["height_scan"].shape == (B, *layout.SCAN_SHAPE)
+    assert obs["privileged"].shape == (B, layout.PRIV_DIM)
+    assert obs["amp"].shape == (B, AMP_DIM)
+    assert "depth" not in obs.keys()  # g1_mlp runs without the camera
+    assert isinstance(env.observation_space, gym.spaces.Dict)
+    assert env.observation_space["proprio"].shape == (480,)
+    assert env.action_space.shape == (29,)
+    # At reset all five history frames equal the current frame.
+    hist = obs["proprio"].view(B, layout.HISTORY, layout.FRAME)
+    assert torch.allclose(hist[:, 0], hist[:, -1])
+
+
+def test_step_contract(env):
+    a = torch.zeros(env.num_envs, 29)
+    obs, rew, dones, extras = env.step(a)
+    assert rew.shape == (env.num_envs,) and dones.shape == (env.num_envs,)
+    assert extras["time_outs"].dtype == torch.bool
+    assert extras["terminal_amp"].shape == (env.num_envs, AMP_DIM)
+    assert torch.isfinite(rew).all()
+    frame = obs["proprio"].view(env.num_envs, layout.HISTORY, layout.FRAME)[:, -1]
+    # proprio frame: projected gravity near (0, 0, -1) while standing, command slice equals the env's command.
+    assert torch.allclose(frame[:, layout.GRAVITY][:, 2], torch.full((env.num_envs,), -1.0), atol=0.05)
+    assert torch.equal(frame[:, layout.COMMAND], env.commands)
+    with pytest.raises(ValueError):
+        env.step(torch.zeros(env.num_envs, 12))
+
+
+def test_history_is_oldest_first(env):
+    a = torch.zeros(env.num_envs, 29)
+    a[:, 0] = 0.5
+    obs, *_ = env.step(a)
+    a2 = a.clone()
+    a2[:, 0] = -0.5
+    obs, *_ = env.step(a2)
+    hist = obs["proprio"].view(env.num_envs, layout.HISTORY, layout.FRAME)
+    prev_action = layout.PREV_ACTION.start
+    assert torch.allclose(hist[:, -1, prev_action], torch.full((env.num_envs,), -0.5))
+    assert torch.allclose(hist[:, -2, prev_action], torch.full((env.num_envs,), 0.5))
+
+
+def test_scan_on_flat_ground_is_at_minus_pelvis_height(env):
+    obs = env.get_observations()
+    z = obs["height_scan"][:, 2]
+    pelvis_z = torch.as_tensor(env.np_qpos[:, 2], dtype=torch.float32)
+    assert torch.allclose(z, -pelvis_z.view(-1, 1, 1).expand_as(z), atol=1e-5)
+    x = obs["height_scan"][0, 0]
+    assert (x[1:] > x[:-1]).all()  # axis 1 runs along +x
+
+
+def test_unstable_physics_is_reset_and_counted(env):
+    env.episode_length_buf[:] = torch.randint(0, 900, (env.num_envs,))  # as rsl-rl's random episode start
+    obs, *_ = env.step(torch.zeros(env.num_envs, 29))
+    before = env.unstable_count
+    assert before == 0  # a random episode clock alone is not instability
+    env.np_qvel[1, :] = np.nan
+    obs, rew, dones, extras = env.step(torch.zeros(env.num_envs, 29))
+    assert env.unstable_count == before + 1
+    assert dones[1] == 1 and not extras["time_outs"][1]
+    assert rew[1] == 0
+    for k in obs.keys():
+        assert torch.isfinite(obs[k]).all(), k
+    assert np.isfinite(env.np_qpos).all()
+
+
+def test_terminal_amp_is_the_state_before_reset(env):
+    # Tilt env 2 far past 0.8 rad: it terminates this step; its terminal descriptor shows the tilt,
+    # the new observation the fresh upright state.
+    q = env.np_qpos[2, 3:7].copy()
+    env.np_qpos[2, 3:7] = [math.cos(0.6), math.sin(0.6), 0.0, 0.0]  # 1.2 rad roll
+    env.batch.forward([2])
+    obs, _, dones, extras = env.step(torch.zeros(env.num_envs, 29))
+    assert dones[2] == 1
+    term_g = extras["terminal_amp"][2, 1:4]
+    new_g = obs["amp"][2, 1:4]
+    assert term_g[2] > -0.5  # tilted
+    assert new_g[2] < -0.95  # upright again
+    env.np_qpos[2, 3:7] = q
+
+
+def test_unknown_task_and_override_are_rejected():
+    with pytest.raises(KeyError, match="unknown task"):
+        make_env("g1_nope", 2)
+    with pytest.raises(KeyError, match="unknown config field"):
+        make_env("g1_mlp", 2, terrain__nope=1)
+    with pytest.raises(ValueError, match="unknown terrain kind"):
+        make_env("g1_mlp", 2, terrain__kind="lava")
