@@ -1,0 +1,366 @@
+"""TagaPPO: rsl-rl PPO with the TAGA objective (paper Sec. 4 and Appendix D).
+
+    L_policy = L_PPO(r~) + c_v L_value - c_e H(pi) + lambda_c L_con + lambda_b L_roi,   r~ = r_env + eta r_AMP
+
+* r_AMP (taga.algorithms.amp) is added to the env reward in ``process_env_step``, before GAE, from the pair
+  (s_t, s_{t+1}) of AMP descriptors: s_t is obs["amp"] seen by ``act``; s_{t+1} is obs["amp"] after the step, or,
+  for envs reset by that step, ``extras["terminal_amp"]`` (their final state), so no pair straddles a reset. The
+  same pairs go to the policy replay buffer. The discriminator (own Adam optimiser) takes one step per PPO
+  mini-batch on replay pairs vs reference pairs from the MotionLibrary.
+* L_con (taga.algorithms.cmoe) and L_roi (taga.algorithms.roi_loss) are computed from ``actor.last_aux`` of the
+  mini-batch forward. Prototypes and terrain encoder are trained by the policy optimiser (one more parameter group,
+  the same adaptive learning rate and gradient clipping).
+* With symmetry augmentation, L_roi, L_con and the discriminator all see the augmented batch (originals and
+  mirrors): the actor's aux outputs and the height scans are row-aligned over all 2B rows; discriminator batches
+  are mirrored (reference and policy alike) with taga.common.amp.mirror_amp.
+
+Config kwargs beyond PPO's: ``amp_cfg`` (AmpCfg dict, None: no AMP), ``cmoe_cfg`` (CmoeCfg dict, None: no L_con),
+``roi_loss_coef`` (lambda_b), ``roi_margin`` (m). rsl-rl's inherited ``construct_algorithm`` passes them through.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from itertools import chain
+
+import torch
+import torch.nn as nn
+from rsl_rl.algorithms import PPO
+from rsl_rl.models import MLPModel
+from rsl_rl.storage import RolloutStorage
+from rsl_rl.utils import reduce_gradients_in_buckets
+
+from taga.algorithms.amp import AmpCfg, AmpDiscriminator, ReplayBuffer
+from taga.algorithms.cmoe import CmoeCfg, CmoeHead
+from taga.algorithms.motion import MotionLibrary
+from taga.algorithms.roi_loss import ROI_MARGIN, roi_boundary_loss
+from taga.common.amp import AMP_DIM, mirror_amp
+
+
+class TagaPPO(PPO):
+    """PPO + AMP style reward + CMoE contrastive loss + gaze boundary loss (+ rsl-rl symmetry augmentation)."""
+
+    def __init__(
+        self,
+        actor: MLPModel,
+        critic: MLPModel,
+        storage: RolloutStorage,
+        amp_cfg: dict | AmpCfg | None = None,
+        cmoe_cfg: dict | CmoeCfg | None = None,
+        roi_loss_coef: float = 1.0,
+        roi_margin: float = ROI_MARGIN,
+        motion_library: MotionLibrary | None = None,
+        rnd_cfg: dict | None = None,
+        **ppo_kwargs,
+    ) -> None:
+        """Args beyond rsl-rl PPO's:
+            amp_cfg: AmpCfg (or its dict); None disables AMP (the --no-amp variant).
+            cmoe_cfg: CmoeCfg (or its dict); None disables L_con.
+            roi_loss_coef: lambda_b; L_roi is skipped when 0 or when the actor has no gaze (``has_gaze`` False).
+            roi_margin: the boundary margin m of L_roi.
+            motion_library: ready reference motion (tests); None loads ``amp_cfg["motion_dir"]`` or the default set.
+        """
+        if rnd_cfg:
+            raise ValueError("TagaPPO does not support RND (rnd_cfg must be None)")
+        if actor.is_recurrent or critic.is_recurrent:
+            raise ValueError("TagaPPO supports feed-forward actor and critic only")
+        super().__init__(actor, critic, storage, rnd_cfg=None, **ppo_kwargs)
+        groups = dict(storage.observations.items())
+
+        # Gaze boundary loss
+        self.roi_loss_coef = float(roi_loss_coef)
+        self.roi_margin = float(roi_margin)
+        self.use_roi_loss = self.roi_loss_coef > 0 and bool(getattr(actor, "has_gaze", False))
+
+        # CMoE contrastive loss: prototypes and terrain encoder, trained with the policy optimiser
+        self.cmoe_cfg = CmoeCfg.from_dict(cmoe_cfg) if cmoe_cfg is not None else None
+        self.cmoe: CmoeHead | None = None
+        if self.cmoe_cfg is not None:
+            embed_dim = self.cmoe_cfg.embed_dim or getattr(actor, "gate_embed_dim", None)
+            if embed_dim is None:
+                raise ValueError("cmoe_cfg is set but the actor has no gate_embed_dim (and cmoe_cfg.embed_dim is None)")
+            scan = groups.get(self.cmoe_cfg.scan_group)
+            if scan is None:
+                raise ValueError(f"cmoe_cfg needs observation group {self.cmoe_cfg.scan_group!r}; env has {sorted(groups)}")
+            self.cmoe = CmoeHead(self.cmoe_cfg, int(embed_dim), tuple(scan.shape[2:])).to(self.device)
+            self.optimizer.add_param_group({"params": list(self.cmoe.parameters())})
+
+        # AMP: discriminator (own optimiser), policy replay buffer, reference motion
+        self.amp_cfg = AmpCfg.from_dict(amp_cfg) if amp_cfg is not None else None
+        self.discriminator: AmpDiscriminator | None = None
+        if self.amp_cfg is not None:
+            cfg = self.amp_cfg
+            amp = groups.get(cfg.obs_group)
+            if amp is None or amp.shape[-1] != AMP_DIM:
+                found = "missing" if amp is None else f"shape {tuple(amp.shape[2:])}"
+                raise ValueError(f"amp_cfg needs observation group {cfg.obs_group!r} of width {AMP_DIM} ({found})")
+            if motion_library is None:
+                from taga.algorithms.reference_motion import default_motion_dir  # noqa: PLC0415 (keeps -m clean)
+
+                motion_dir = cfg.motion_dir if cfg.motion_dir is not None else default_motion_dir()
+                motion_library = MotionLibrary(motion_dir, csv_fps=cfg.csv_fps, device=self.device)
+            self.motion_library = motion_library
+            self.discriminator = AmpDiscriminator(AMP_DIM, cfg.hidden_dims, cfg.activation).to(self.device)
+            self.disc_optimizer = torch.optim.Adam(
+                self.discriminator.param_groups(cfg.weight_decay, cfg.logit_weight_decay), lr=cfg.learning_rate
+            )
+            self.amp_replay = ReplayBuffer(cfg.replay_buffer_size, 2 * AMP_DIM, self.device)
+            self._amp_state: torch.Tensor | None = None
+            self._amp_reward_sum: torch.Tensor | float = 0.0
+            self._amp_reward_steps = 0
+
+    # ---------------------------------------------------------------------------------------------- rollout
+    def act(self, obs):
+        """PPO's act, also recording s_t = obs["amp"] for the style reward."""
+        actions = super().act(obs)
+        if self.amp_cfg is not None:
+            self._amp_state = obs[self.amp_cfg.obs_group].to(self.device).clone()
+        return actions
+
+    def process_env_step(self, obs, rewards, dones, extras) -> None:
+        """PPO's process_env_step on r~ = r_env + eta r_AMP."""
+        if self.amp_cfg is not None:
+            rewards = rewards.to(self.device) + self.amp_cfg.reward_coef * self._style_reward(obs, dones, extras)
+        super().process_env_step(obs, rewards, dones, extras)
+
+    def _style_reward(self, obs, dones, extras) -> torch.Tensor:
+        """r_AMP of the step's pairs (s_t, s_{t+1}); pushes the pairs into the replay buffer."""
+        if self._amp_state is None:
+            raise RuntimeError("process_env_step called without a preceding act()")
+        s_next = obs[self.amp_cfg.obs_group].to(self.device).clone()
+        done = dones.to(self.device).view(-1).bool()
+        if bool(done.any()):
+            if "terminal_amp" not in extras:
+                raise KeyError(
+                    "AMP needs extras['terminal_amp'] (the AMP descriptor of reset envs' final state) on steps with dones"
+                )
+            s_next[done] = extras["terminal_amp"].to(self.device)[done]
+        pairs = torch.cat((self._amp_state, s_next), dim=-1)
+        self._amp_state = None
+        self.amp_replay.push(pairs)
+        reward = self.discriminator.style_reward(pairs)
+        self._amp_reward_sum = self._amp_reward_sum + reward.mean()
+        self._amp_reward_steps += 1
+        return reward
+
+    # ----------------------------------------------------------------------------------------------- update
+    def update(self) -> dict[str, float]:
+        """Optimisation epochs over the rollout; returns each loss term's mean.
+
+        Mirrors rsl-rl 5.5.1 ``PPO.update`` (feed-forward path, no RND); the TAGA terms enter in
+        ``_taga_losses`` (policy loss) and ``_discriminator_loss`` (discriminator), backpropagated together.
+        """
+        sums: dict[str, torch.Tensor | float] = defaultdict(float)
+        num_updates = 0
+        for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
+            n = batch.observations.batch_size[0]
+            if self.normalize_advantage_per_mini_batch:
+                with torch.no_grad():
+                    batch.advantages = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
+            if self.symmetry:
+                self.symmetry.augment_batch(batch, n)
+
+            with torch.amp.autocast(
+                device_type=torch.device(self.device).type, enabled=self.use_mixed_precision, dtype=torch.bfloat16
+            ):
+                self.actor(batch.observations, stochastic_output=True)
+                actions_log_prob = self.actor.get_output_log_prob(batch.actions)
+                aux_loss, terms = self._taga_losses(batch)  # reads the actor's last_aux of this forward
+                values = self.critic(batch.observations)
+                distribution_params = tuple(p[:n] for p in self.actor.output_distribution_params)
+                entropy = self.actor.output_entropy[:n]
+                if self.desired_kl is not None and self.schedule == "adaptive":
+                    self._adapt_learning_rate(batch.old_distribution_params, distribution_params)
+
+                ratio = torch.exp(actions_log_prob - torch.squeeze(batch.old_actions_log_prob))
+                advantages = torch.squeeze(batch.advantages)
+                surrogate = -advantages * ratio
+                surrogate_clipped = -advantages * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)
+                surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
+                if self.use_clipped_value_loss:
+                    value_clipped = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
+                    value_loss = torch.max(
+                        (values - batch.returns).pow(2), (value_clipped - batch.returns).pow(2)
+                    ).mean()
+                else:
+                    value_loss = (batch.returns - values).pow(2).mean()
+                loss = surrogate_loss + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean() + aux_loss
+
+                if self.symmetry:
+                    symmetry_loss = self.symmetry.compute_loss(self.actor, batch, n)
+                    if self.symmetry.use_mirror_loss:
+                        loss = loss + self.symmetry.mirror_loss_coeff * symmetry_loss
+                    terms["symmetry"] = symmetry_loss.detach()
+
+            disc_loss, disc_terms = self._discriminator_loss(n)
+            terms.update(disc_terms)
+
+            self.optimizer.zero_grad()
+            if disc_loss is not None:
+                self.disc_optimizer.zero_grad()
+                loss = loss + disc_loss  # disjoint graphs: one backward fills both models' gradients
+            loss.backward()
+            if self.is_multi_gpu:
+                self.reduce_parameters()
+            nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+            nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+            if self.cmoe is not None:
+                nn.utils.clip_grad_norm_(self.cmoe.parameters(), self.max_grad_norm)
+            self.optimizer.step()
+            if self.cmoe is not None:
+                self.cmoe.normalize_prototypes_()
+            if disc_loss is not None:
+                self.disc_optimizer.step()
+
+            terms.update(surrogate=surrogate_loss.detach(), value=value_loss.detach(), entropy=entropy.mean().detach())
+            for key, value in terms.items():
+                sums[key] = sums[key] + value
+            num_updates += 1
+
+        obs = self.storage.observations.flatten(0, 1)
+        self.actor.update_normalization(obs)
+        self.critic.update_normalization(obs)
+
+        loss_dict = {key: float(value) / max(num_updates, 1) for key, value in sums.items()}
+        if self.amp_cfg is not None and self._amp_reward_steps > 0:
+            loss_dict["amp_reward"] = float(self._amp_reward_sum) / self._amp_reward_steps
+            self._amp_reward_sum, self._amp_reward_steps = 0.0, 0
+        self.storage.clear()
+        return loss_dict
+
+    def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> None:
+        """rsl-rl's adaptive KL schedule (same rule and bounds as PPO.update), for every parameter group."""
+        with torch.inference_mode():
+            kl_mean = torch.mean(self.actor.get_kl_divergence(old_params, new_params))
+            if self.is_multi_gpu:
+                torch.distributed.all_reduce(kl_mean, op=torch.distributed.ReduceOp.SUM)
+                kl_mean /= self.gpu_world_size
+            if self.gpu_global_rank == 0:
+                if kl_mean > self.desired_kl * 2.0:
+                    self.learning_rate = max(1e-5, self.learning_rate / 1.5)
+                elif kl_mean < self.desired_kl / 2.0 and kl_mean > 0.0:
+                    self.learning_rate = min(1e-2, self.learning_rate * 1.5)
+            if self.is_multi_gpu:
+                lr_tensor = torch.tensor(self.learning_rate, device=self.device)
+                torch.distributed.broadcast(lr_tensor, src=0)
+                self.learning_rate = lr_tensor.item()
+            for param_group in self.optimizer.param_groups:
+                param_group["lr"] = self.learning_rate
+
+    def _taga_losses(self, batch: RolloutStorage.Batch) -> tuple[torch.Tensor | float, dict[str, torch.Tensor]]:
+        """lambda_b L_roi + lambda_c L_con of the mini-batch (all rows, augmented ones included) and their logs.
+
+        Also logs ``gate_entropy``, the mean entropy of the MoE gate weights (near log N_e: uniform mixtures,
+        lower: specialised experts) whenever the actor reports ``gate_weights``.
+        """
+        loss: torch.Tensor | float = 0.0
+        terms: dict[str, torch.Tensor] = {}
+        aux = getattr(self._raw_actor, "last_aux", None) or {}
+        rows = batch.observations.batch_size[0]
+
+        def take(key: str) -> torch.Tensor:
+            if key not in aux:
+                raise KeyError(f"TagaPPO needs actor.last_aux[{key!r}] after each forward; got keys {sorted(aux)}")
+            if aux[key].shape[0] != rows:
+                raise ValueError(f"actor.last_aux[{key!r}] has {aux[key].shape[0]} rows, the batch {rows}")
+            return aux[key]
+
+        if self.use_roi_loss:
+            roi_loss = roi_boundary_loss(take("roi").float(), self.roi_margin)
+            loss = loss + self.roi_loss_coef * roi_loss
+            terms["roi"] = roi_loss.detach()
+        if self.cmoe is not None:
+            con_loss = self.cmoe(take("gate_embedding"), batch.observations[self.cmoe_cfg.scan_group])
+            loss = loss + self.cmoe_cfg.loss_coef * con_loss
+            terms["con"] = con_loss.detach()
+        if "gate_weights" in aux:
+            w = aux["gate_weights"].detach().float().clamp_min(1e-12)
+            terms["gate_entropy"] = -(w * w.log()).sum(-1).mean()
+        return loss, terms
+
+    def _discriminator_loss(self, batch_size: int) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
+        """One discriminator mini-batch: replay (policy) pairs vs reference pairs, mirrored too under augmentation."""
+        if self.discriminator is None or len(self.amp_replay) == 0:
+            return None, {}
+        m = self.amp_cfg.batch_size or batch_size
+        policy = self.amp_replay.sample(m)
+        reference = self.motion_library.sample_amp_pairs(m)
+        if self.symmetry is not None and self.symmetry.use_data_augmentation:
+            policy = torch.cat((policy, mirror_amp(policy)))
+            reference = torch.cat((reference, mirror_amp(reference)))
+        self.discriminator.update_normalization(torch.cat((reference, policy)))
+        out = self.discriminator.loss(reference, policy, self.amp_cfg.grad_penalty_coef)
+        return out["loss"], {
+            "amp_disc": out["disc"].detach(),
+            "amp_grad_pen": out["grad_pen"].detach(),
+            "disc_acc_policy": out["acc_policy"],
+            "disc_acc_expert": out["acc_expert"],
+        }
+
+    # ----------------------------------------------------------------------------------- modes, checkpoints
+    def _extra_modules(self) -> list[nn.Module]:
+        return [m for m in (self.cmoe, self.discriminator) if m is not None]
+
+    def train_mode(self) -> None:
+        super().train_mode()
+        for m in self._extra_modules():
+            m.train()
+
+    def eval_mode(self) -> None:
+        super().eval_mode()
+        for m in self._extra_modules():
+            m.eval()
+
+    def save(self) -> dict:
+        saved = super().save()
+        if self.cmoe is not None:
+            saved["cmoe_state_dict"] = self.cmoe.state_dict()
+        if self.discriminator is not None:
+            saved["discriminator_state_dict"] = self.discriminator.state_dict()
+            saved["disc_optimizer_state_dict"] = self.disc_optimizer.state_dict()
+        return saved
+
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        """PPO's load plus the CMoE head and the discriminator.
+
+        ``load_cfg`` keys "cmoe" and "discriminator": True loads the part (the checkpoint must have it), False skips
+        it, and a missing key loads it when the checkpoint has it (so a load_cfg written for rsl-rl's PPO, e.g. for
+        stage-2 fine-tuning, keeps the trained prototypes and discriminator). load_cfg None loads everything. The
+        discriminator's optimiser state follows the "optimizer" key.
+        """
+        if load_cfg is None:
+            load_cfg = {"actor": True, "critic": True, "optimizer": True, "iteration": True, "cmoe": True, "discriminator": True}
+        try:
+            load_iteration = super().load(loaded_dict, load_cfg, strict)
+        except ValueError as err:
+            raise ValueError(
+                f"cannot load the optimizer state ({err}); was the checkpoint trained with another CMoE setting? "
+                "Load without the optimizer (load_cfg optimizer=False) to fine-tune across variants."
+            ) from err
+
+        def wanted(key: str, state_key: str, part: str) -> bool:
+            flag = load_cfg.get(key)
+            if flag is None:
+                return state_key in loaded_dict
+            if flag and state_key not in loaded_dict:
+                raise KeyError(f"checkpoint has no {state_key!r} (trained without {part}?); set load_cfg {key}=False")
+            return bool(flag)
+
+        if self.cmoe is not None and wanted("cmoe", "cmoe_state_dict", "CMoE"):
+            self.cmoe.load_state_dict(loaded_dict["cmoe_state_dict"], strict=strict)
+        if self.discriminator is not None and wanted("discriminator", "discriminator_state_dict", "AMP"):
+            self.discriminator.load_state_dict(loaded_dict["discriminator_state_dict"], strict=strict)
+            if load_cfg.get("optimizer"):
+                self.disc_optimizer.load_state_dict(loaded_dict["disc_optimizer_state_dict"])
+        return load_iteration
+
+    # ---------------------------------------------------------------------------------------------- multi-GPU
+    def broadcast_parameters(self) -> None:
+        super().broadcast_parameters()
+        for model in self._extra_modules():
+            for tensor in model.state_dict().values():
+                torch.distributed.broadcast(tensor, src=0)
+
+    def reduce_parameters(self) -> None:
+        params = chain(self.actor.parameters(), self.critic.parameters(), *(m.parameters() for m in self._extra_modules()))
+        reduce_gradients_in_buckets(params, self.gpu_world_size, self.grad_reduce_bucket_mb)
