@@ -107,9 +107,10 @@ def _train_dict(ppo: PpoCfg, stage: int, actor: dict, critic: dict, algorithm_cl
 
 
 def g1_mlp(stage: int = 1) -> TaskCfg:
-    """The foundation's baseline: rsl-rl MLP actor (proprio) and MLP critic (proprio + privileged + scan-free), plain PPO."""
+    """The foundation's baseline: rsl-rl MLP actor (proprio only: blind) and MLP critic (proprio + privileged),
+    plain PPO, on flat ground by default (``--terrain grid`` puts it on the curriculum grid)."""
     ppo = PpoCfg()
-    env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="flat", curriculum=False)), stage)
+    env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="flat", curriculum=True)), stage)
     env.observations.depth = False
     mlp = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}
     actor = {**mlp, "distribution_cfg": _distribution(ppo)}
@@ -125,8 +126,9 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True) -> TaskCfg:
     env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="grid", curriculum=True)), stage)
     env.observations.depth = variant != "hs_only"
     actor_groups = ["proprio", "height_scan"] + (["depth"] if env.observations.depth else [])
-    actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "distribution_cfg": _distribution(ppo)}
-    critic = {"class_name": "taga.modules.critic:TagaCritic"}
+    actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "obs_normalization": True,
+             "distribution_cfg": _distribution(ppo)}
+    critic = {"class_name": "taga.modules.critic:TagaCritic", "obs_normalization": True}
     groups = {"actor": actor_groups, "critic": ["privileged", "proprio", "height_scan"]}
     from taga.algorithms.cmoe import CmoeCfg
     from taga.algorithms.amp import AmpCfg

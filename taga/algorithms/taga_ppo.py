@@ -187,9 +187,17 @@ class TagaPPO(PPO):
                 loss = surrogate_loss + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean() + aux_loss
 
                 if self.symmetry:
-                    symmetry_loss = self.symmetry.compute_loss(self.actor, batch, n)
-                    if self.symmetry.use_mirror_loss:
-                        loss = loss + self.symmetry.mirror_loss_coeff * symmetry_loss
+                    if self.symmetry.use_mirror_loss or not self.symmetry.use_data_augmentation:
+                        symmetry_loss = self.symmetry.compute_loss(self.actor, batch, n)
+                        if self.symmetry.use_mirror_loss:
+                            loss = loss + self.symmetry.mirror_loss_coeff * symmetry_loss
+                    else:
+                        # Logging only: the augmented forward above already holds the mirrored rows' action
+                        # means, so the metric costs no second actor forward (rsl-rl's compute_loss runs one).
+                        with torch.no_grad():
+                            mean = self.actor.output_mean
+                            _, mirrored = self.symmetry.data_augmentation_func(env=self.symmetry.env, obs=None, actions=mean[:n])
+                            symmetry_loss = nn.functional.mse_loss(mean[n:], mirrored[n:])
                     terms["symmetry"] = symmetry_loss.detach()
 
             disc_loss, disc_terms = self._discriminator_loss(n)

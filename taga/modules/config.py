@@ -50,16 +50,17 @@ class TagaConfig:
     num_heads: int = 4
     """Heads of the cross-attention in the visuomotor fusion encoder (embed_dim must be divisible by it)."""
 
-    activation: str = "elu"
-    """Activation used throughout (any name rsl_rl.utils.resolve_nn_activation knows)."""
+    activation: str = "relu"
+    """Activation used throughout (any name rsl_rl.utils.resolve_nn_activation knows). ReLU: on the CPU, ELU's
+    forward+backward over the conv feature maps cost ~16% of an update (torch profiler, docs/network.md)."""
 
     obs_normalization: bool = False
     """Normalise the proprio group with rsl-rl's EmpiricalNormalization (updated by ``update_normalization``)."""
 
-    proprio_hidden_dims: tuple[int, ...] = (256,)
+    proprio_hidden_dims: tuple[int, ...] = (128,)
     """Hidden layers of the proprio encoder phi_p (480 -> hidden -> embed_dim)."""
 
-    depth_channels: tuple[int, int] = (8, 16)
+    depth_channels: tuple[int, int] = (8, 8)
     """Channels of the depth encoder phi_d: conv 5x5 stride 2 -> conv 3x3 stride 2, then linear -> embed_dim."""
 
     roi_hidden_dim: int = 64
@@ -72,7 +73,7 @@ class TagaConfig:
     fixed_roi: tuple[float, float] = (0.5, 0.5)
     """Gaze r = (r_x, r_y) used by "inactive_gaze"; the default lands on the centre cell (10, 10) of the scan."""
 
-    patch_channels: tuple[int, int] = (16, 16)
+    patch_channels: tuple[int, int] = (8, 8)
     """Channels of the two 3x3 (replicate-padded, size-preserving) convolutions over the cropped xyz patch."""
 
     coord_hidden_dim: int = 16
@@ -84,7 +85,7 @@ class TagaConfig:
     gate_embed_dim: int = 64
     """Width of the gating network's hidden embedding e_g (the CMoE contrastive loss reads it)."""
 
-    expert_hidden_dims: tuple[int, ...] = (128, 64)
+    expert_hidden_dims: tuple[int, ...] = (64,)
     """Hidden layers of each expert MLP ([e_p, e_pg] -> hidden -> action)."""
 
     @classmethod
@@ -155,7 +156,7 @@ class TagaCriticConfig:
     scan_embed_dim: int = 128
     """Output width of the critic's scan encoder."""
 
-    depth_channels: tuple[int, int] = (8, 16)
+    depth_channels: tuple[int, int] = (8, 8)
     """Channels of the critic's depth encoder (same layout as the actor's)."""
 
     depth_embed_dim: int = 64
