@@ -164,3 +164,42 @@ def test_unknown_task_and_override_are_rejected():
         make_env("g1_mlp", 2, terrain__nope=1)
     with pytest.raises(ValueError, match="unknown terrain kind"):
         make_env("g1_mlp", 2, terrain__kind="lava")
+
+
+def test_curriculum_promotes_walkers_and_demotes_stragglers():
+    env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
+    assert env.terrain.curriculum and env.terrain.num_rows == 10
+    env.levels[:] = torch.tensor([3, 3])
+    env.np_qpos[0, 0] = env.spawn_pos[0, 0].item() + 4.5  # walked 4.5 m > half of the 8 m tile
+    env.np_qpos[1, 0] = env.spawn_pos[1, 0].item() + 0.5  # walked 0.5 m ...
+    env.commands[1, :2] = torch.tensor([1.0, 0.0])  # ... of the 10 m asked in 10 s
+    env.episode_length_buf[:] = 500
+    env.batch.forward()
+    env._state = env._build_state(advance=False)
+    env._curriculum(torch.tensor([0, 1]))
+    assert env.levels.tolist() == [4, 2]
+    # spawn follows the level: the reset puts each env on a tile of its new row
+    env._reset_envs(torch.tensor([0, 1]))
+    spawn, _, _ = env.terrain_t.tile_info(env.levels, env.cols)
+    assert torch.allclose(env.spawn_pos, spawn)
+
+
+def test_stage2_randomises_dynamics_per_env():
+    env = make_env("g1_mlp", 4, seed=0, stage=2)
+    assert env.cfg.domain_rand.enabled and env.cfg.observations.noise
+    torso = env.idx.torso
+    added = env.dr_mass[:, torso] - env.base_mass[torso]
+    assert ((added >= -1.0) & (added <= 3.0)).all() and added.std() > 0
+    com = env.dr_ipos[:, torso] - env.base_ipos[torso]
+    assert (np.abs(com) <= 0.05 + 1e-9).all()
+    mu = env.dr_friction[:, env.robot_geoms[0], 0]
+    assert ((mu >= 0.3) & (mu <= 1.0)).all() and mu.std() > 0
+    assert ((env.delay_steps >= 0) & (env.delay_steps <= 3)).all()
+    # delayed actions: with delay d the applied action is the one from d steps ago
+    env.delay_steps[:] = torch.tensor([0, 1, 2, 3])
+    for k in range(4):
+        env._delayed(torch.full((4, 29), float(k + 1)))
+    applied = env._delayed(torch.full((4, 29), 5.0))[:, 0]
+    assert applied.tolist() == [5.0, 4.0, 3.0, 2.0]
+    obs, rew, *_ = env.step(torch.zeros(4, 29))
+    assert torch.isfinite(rew).all() and torch.isfinite(obs["proprio"]).all()

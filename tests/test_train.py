@@ -1,0 +1,56 @@
+"""train.py end to end on a tiny run: checkpoints, their metadata, atomic writes, variant checks."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import torch
+
+import train
+from taga.runner import CheckpointMismatchError
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = str(tmp_path_factory.mktemp("run"))
+    train.main(["--task", "g1_taga", "--num_envs", "2", "--max_iterations", "1", "--terrain", "flat",
+                "--log_dir", d, "--device", "cpu"])
+    return d
+
+
+def test_checkpoint_is_written_atomically_with_metadata(run_dir):
+    files = os.listdir(run_dir)
+    pts = [f for f in files if f.endswith(".pt")]
+    assert "model_0.pt" in pts
+    assert not [f for f in files if f.startswith(".tmp_")]  # no half-written file left behind
+    ckpt = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)
+    assert ckpt["infos"]["meta"] == {"task": "g1_taga", "variant": "taga", "stage": 1}
+    for key in ("actor_state_dict", "critic_state_dict", "cmoe_state_dict", "discriminator_state_dict"):
+        assert key in ckpt
+
+
+def test_resume_and_variant_mismatch(run_dir):
+    ckpt = os.path.join(run_dir, "model_0.pt")
+    with pytest.raises(CheckpointMismatchError, match="variant"):
+        train.main(["--task", "g1_taga", "--fullscan", "--num_envs", "2", "--max_iterations", "1", "--terrain", "flat",
+                    "--checkpoint", ckpt, "--log_dir", run_dir + "_fs"])
+
+
+def test_stage2_needs_a_checkpoint(run_dir):
+    with pytest.raises(SystemExit, match="checkpoint"):
+        train.main(["--task", "g1_taga", "--stage", "2", "--num_envs", "2", "--max_iterations", "1"])
+
+
+def test_conflicting_ablation_flags_are_rejected():
+    with pytest.raises(SystemExit):
+        train.main(["--task", "g1_taga", "--fullscan", "--hs-only", "--max_iterations", "1"])
+
+
+def test_stage2_fine_tunes_from_stage1(run_dir, tmp_path):
+    ckpt = os.path.join(run_dir, "model_0.pt")
+    out = str(tmp_path / "stage2")
+    train.main(["--task", "g1_taga", "--stage", "2", "--num_envs", "2", "--max_iterations", "1", "--terrain", "flat",
+                "--checkpoint", ckpt, "--log_dir", out])
+    s2 = torch.load(os.path.join(out, "model_0.pt"), weights_only=True)
+    assert s2["infos"]["meta"]["stage"] == 2
