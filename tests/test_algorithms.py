@@ -449,3 +449,25 @@ def test_config_dataclasses_round_trip_and_reject_unknown_keys():
         AmpCfg.from_dict({"reward_scale": 1.0})
     with pytest.raises(ValueError, match="protos"):
         CmoeCfg.from_dict({"protos": 3})
+
+
+def test_discriminator_ignores_entries_the_reference_never_moves():
+    from taga.algorithms.amp import AmpDiscriminator
+    from taga.algorithms.motion import MotionLibrary
+    from taga.algorithms.reference_motion import default_motion_dir
+    from taga.common.amp import AMP_DIM, AMP_JOINT_POS
+    from taga.common import g1
+
+    lib = MotionLibrary(default_motion_dir())
+    mask = lib.animated_entries(1e-4)
+    hip_roll = AMP_JOINT_POS.start + g1.JOINT_NAMES.index("left_hip_roll_joint")
+    knee = AMP_JOINT_POS.start + g1.JOINT_NAMES.index("left_knee_joint")
+    assert mask[hip_roll] == 0 and mask[knee] == 1  # the default gait set is sagittal only
+    d = AmpDiscriminator(AMP_DIM)
+    d.set_input_mask(mask)
+    pairs = lib.sample_amp_pairs(8)
+    moved = pairs.clone()
+    moved[:, hip_roll] += 0.5
+    assert torch.allclose(d(pairs), d(moved))
+    moved[:, knee] += 0.5
+    assert not torch.allclose(d(pairs), d(moved))

@@ -64,6 +64,15 @@ class AmpCfg:
     batch_size: int | None = None
     """Policy pairs (and as many reference pairs) per discriminator step; None uses the PPO mini-batch size."""
 
+    mask_static_entries: bool = True
+    """Hide from the discriminator every descriptor entry the reference set never moves (std below
+    static_entry_std over all its frames). A reference that keeps, say, hip roll at exactly 0 (the default
+    sagittal gait set) would otherwise let the discriminator separate any policy with nonzero hip roll
+    at once and saturate; with motion capture clips that animate every joint nothing is hidden."""
+
+    static_entry_std: float = 1e-4
+    """Standard deviation below which a reference descriptor entry counts as static."""
+
     def to_dict(self) -> dict:
         """Plain dict for the rsl-rl algorithm config."""
         return dataclasses.asdict(self)
@@ -99,6 +108,8 @@ class AmpDiscriminator(nn.Module):
         self.input_dim = 2 * frame_dim
         # One running normaliser per descriptor entry, shared by both frames of the pair.
         self.normalizer = EmpiricalNormalization(frame_dim)
+        # Entries the discriminator sees (1) or that are hidden from it (0); see AmpCfg.mask_static_entries.
+        self.register_buffer("input_mask", torch.ones(frame_dim))
         layers: list[nn.Module] = []
         in_dim = self.input_dim
         for dim in hidden_dims:
@@ -115,7 +126,14 @@ class AmpDiscriminator(nn.Module):
         """(N, 2 F) raw pairs -> normalised pairs (each frame by the same per-entry statistics)."""
         self._check(pairs)
         n = pairs.shape[0]
-        return self.normalizer(pairs.reshape(2 * n, self.frame_dim)).reshape(n, self.input_dim)
+        x = self.normalizer(pairs.reshape(2 * n, self.frame_dim)) * self.input_mask
+        return x.reshape(n, self.input_dim)
+
+    def set_input_mask(self, mask: torch.Tensor) -> None:
+        """(frame_dim,) 0/1 mask of the descriptor entries the discriminator may read."""
+        if mask.shape != (self.frame_dim,):
+            raise ValueError(f"input mask must be ({self.frame_dim},), got {tuple(mask.shape)}")
+        self.input_mask.copy_(mask.to(self.input_mask))
 
     def forward_normalized(self, x: torch.Tensor) -> torch.Tensor:
         """D of already normalised pairs, (N,)."""

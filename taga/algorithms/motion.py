@@ -411,5 +411,9 @@ class MotionLibrary:
         t = self.pair_starts[k]
         return torch.cat((self.descriptors[t], self.descriptors[t + 1]), dim=-1)
 
+    def animated_entries(self, min_std: float) -> torch.Tensor:
+        """(AMP_DIM,) 1.0 where the descriptor entry varies over the library's frames (std > min_std), else 0.0."""
+        return (self.descriptors.std(dim=0) > min_std).float()
+
     def __repr__(self) -> str:
         return f"MotionLibrary({self.num_clips} clips, {self.total_duration:.1f} s, {AMP_DIM}-dim descriptors)"

@@ -101,6 +101,8 @@ class TagaPPO(PPO):
                 motion_library = MotionLibrary(motion_dir, csv_fps=cfg.csv_fps, device=self.device)
             self.motion_library = motion_library
             self.discriminator = AmpDiscriminator(AMP_DIM, cfg.hidden_dims, cfg.activation).to(self.device)
+            if cfg.mask_static_entries:
+                self.discriminator.set_input_mask(motion_library.animated_entries(cfg.static_entry_std))
             self.disc_optimizer = torch.optim.Adam(
                 self.discriminator.param_groups(cfg.weight_decay, cfg.logit_weight_decay), lr=cfg.learning_rate
             )
