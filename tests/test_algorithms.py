@@ -471,3 +471,24 @@ def test_discriminator_ignores_entries_the_reference_never_moves():
     assert torch.allclose(d(pairs), d(moved))
     moved[:, knee] += 0.5
     assert not torch.allclose(d(pairs), d(moved))
+
+
+def test_instance_noise_trains_on_noisy_inputs_but_reports_clean_accuracy():
+    from taga.algorithms.amp import AmpDiscriminator
+    from taga.common.amp import AMP_DIM
+
+    torch.manual_seed(0)
+    reference = torch.randn(256, 2 * AMP_DIM)
+    policy = torch.randn(256, 2 * AMP_DIM) + 0.3
+    d = AmpDiscriminator(AMP_DIM, (32,))
+    d.update_normalization(torch.cat((reference, policy)))
+    clean = d.loss(reference, policy, 10.0)
+    noisy = d.loss(reference, policy, 10.0, input_noise_std=1.0)
+    assert not torch.allclose(clean["disc"], noisy["disc"])  # the noise reaches the training inputs
+    with torch.no_grad():
+        assert noisy["acc_policy"] == (d(policy) < 0).float().mean()  # accuracy is that of the clean inputs
+        assert noisy["acc_expert"] == (d(reference) > 0).float().mean()
+    zero = torch.zeros(AMP_DIM)
+    d.set_input_mask(zero)  # masked entries get no noise either: a fully masked D sees constants
+    a, b = d.loss(reference, policy, 0.0, input_noise_std=1.0), d.loss(reference, policy, 0.0, input_noise_std=1.0)
+    assert torch.allclose(a["disc"], b["disc"])

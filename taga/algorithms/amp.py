@@ -73,6 +73,12 @@ class AmpCfg:
     static_entry_std: float = 1e-4
     """Standard deviation below which a reference descriptor entry counts as static."""
 
+    input_noise_std: float = 0.0
+    """Instance noise: std of Gaussian noise added to the normalised (masked) discriminator inputs, reference
+    and policy alike, during discriminator training only (the style reward reads clean inputs). It makes the
+    two distributions overlap while the policy's motion is still far from the reference, so D cannot saturate;
+    0 turns it off."""
+
     def to_dict(self) -> dict:
         """Plain dict for the rsl-rl algorithm config."""
         return dataclasses.asdict(self)
@@ -160,22 +166,32 @@ class AmpDiscriminator(nn.Module):
             {"params": list(self.logit.parameters()), "weight_decay": logit_weight_decay},
         ]
 
-    def loss(self, reference: torch.Tensor, policy: torch.Tensor, grad_penalty_coef: float) -> dict[str, torch.Tensor]:
+    def loss(
+        self, reference: torch.Tensor, policy: torch.Tensor, grad_penalty_coef: float, input_noise_std: float = 0.0
+    ) -> dict[str, torch.Tensor]:
         """Least-squares discriminator loss on raw reference and policy pairs.
 
         Returns a dict: ``loss`` (total, with gradient), ``disc`` (the two least-squares terms), ``grad_pen``
         (E_ref ||grad D||^2, before the w_gp / 2 weight), ``acc_expert`` (share of reference pairs with D > 0) and
         ``acc_policy`` (share of policy pairs with D < 0).
         """
-        x_ref = self.normalize(reference).detach().requires_grad_(True)
+        x_ref = self.normalize(reference).detach()
+        x_pol = self.normalize(policy)
+        if input_noise_std > 0:
+            mask = torch.cat((self.input_mask, self.input_mask))
+            x_ref = x_ref + input_noise_std * torch.randn_like(x_ref) * mask
+            x_pol = x_pol + input_noise_std * torch.randn_like(x_pol) * mask
+        x_ref.requires_grad_(True)
         d_ref = self.forward_normalized(x_ref)
-        d_pol = self.forward(policy)
+        d_pol = self.forward_normalized(x_pol)
         disc = (d_ref - 1.0).square().mean() + (d_pol + 1.0).square().mean()
         (grad,) = torch.autograd.grad(d_ref.sum(), x_ref, create_graph=True)
         grad_pen = grad.square().sum(dim=-1).mean()
         with torch.no_grad():
-            acc_expert = (d_ref > 0).float().mean()
-            acc_policy = (d_pol < 0).float().mean()
+            # Accuracy of D as the style reward sees it: on the clean inputs.
+            c_ref, c_pol = (self(reference), self(policy)) if input_noise_std > 0 else (d_ref, d_pol)
+            acc_expert = (c_ref > 0).float().mean()
+            acc_policy = (c_pol < 0).float().mean()
         return {
             "loss": disc + 0.5 * grad_penalty_coef * grad_pen,
             "disc": disc,

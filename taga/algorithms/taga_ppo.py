@@ -299,7 +299,7 @@ class TagaPPO(PPO):
             policy = torch.cat((policy, mirror_amp(policy)))
             reference = torch.cat((reference, mirror_amp(reference)))
         self.discriminator.update_normalization(torch.cat((reference, policy)))
-        out = self.discriminator.loss(reference, policy, self.amp_cfg.grad_penalty_coef)
+        out = self.discriminator.loss(reference, policy, self.amp_cfg.grad_penalty_coef, self.amp_cfg.input_noise_std)
         return out["loss"], {
             "amp_disc": out["disc"].detach(),
             "amp_grad_pen": out["grad_pen"].detach(),
