@@ -73,11 +73,13 @@ class AmpCfg:
     static_entry_std: float = 1e-4
     """Standard deviation below which a reference descriptor entry counts as static."""
 
-    input_noise_std: float = 0.0
+    input_noise_std: float = 1.0
     """Instance noise: std of Gaussian noise added to the normalised (masked) discriminator inputs, reference
     and policy alike, during discriminator training only (the style reward reads clean inputs). It makes the
     two distributions overlap while the policy's motion is still far from the reference, so D cannot saturate;
-    0 turns it off."""
+    0 turns it off. Measured on the replay data of a 300-iteration CPU run (docs/objectives.md): sigma 0 / 0.5 /
+    1 / 2 gave policy-side accuracy 0.999 / 0.991 / 0.943 / 0.596 and style rewards 0.05 / 0.26 / 0.45 / 0.71
+    (std 0.10 / 0.20 / 0.21 / 0.12): 1.0 keeps the most spread in the reward."""
 
     def to_dict(self) -> dict:
         """Plain dict for the rsl-rl algorithm config."""
