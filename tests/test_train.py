@@ -54,3 +54,31 @@ def test_stage2_fine_tunes_from_stage1(run_dir, tmp_path):
                 "--checkpoint", ckpt, "--log_dir", out])
     s2 = torch.load(os.path.join(out, "model_0.pt"), weights_only=True)
     assert s2["infos"]["meta"]["stage"] == 2
+
+
+def test_play_writes_a_rerun_recording(run_dir, tmp_path):
+    import play
+
+    out = str(tmp_path / "play.rrd")
+    play.main(["--checkpoint", os.path.join(run_dir, "model_0.pt"), "--num_envs", "1", "--steps", "3",
+               "--terrain", "flat", "--out", out])
+    assert os.path.getsize(out) > 1000
+
+
+def test_export_matches_pytorch(run_dir, tmp_path, capsys):
+    import export
+
+    export.main(["--checkpoint", os.path.join(run_dir, "model_0.pt"), "--out", str(tmp_path)])
+    text = capsys.readouterr().out
+    assert os.path.exists(tmp_path / "policy.onnx") and os.path.exists(tmp_path / "policy.pt")
+    onnx_err = float(text.split("max |onnx - torch| = ")[1].split(",")[0])
+    assert onnx_err < 1e-5
+
+
+def test_evaluation_counts_successes_and_failures(run_dir):
+    from evaluate import load_policy
+    from taga.evaluation import EvalCfg, evaluate
+
+    factory, policy = load_policy(os.path.join(run_dir, "model_0.pt"))
+    res = evaluate(factory, policy, EvalCfg(trials=2, sets=("gaps",), time_limit_s=0.1))
+    assert res == [{"terrain": "gaps", "trials": 2, "success_rate": 0.0}]  # 0.1 s cannot reach the goal line
