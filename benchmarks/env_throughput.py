@@ -95,6 +95,14 @@ def measure(env, windows, steps, with_threadpool):
     return med(full), med(phys), (med(tp) if tp else None), med([f / p for f, p in zip(full, phys)])
 
 
+def warm_env(task_name: str, num_envs: int) -> G1TagaEnv:
+    """The task's env after 10 zero-action steps (compiled kernels, settled contacts)."""
+    env = G1TagaEnv(get_task(task_name).env, num_envs=num_envs)
+    for _ in range(10):
+        env.step(torch.zeros(num_envs, env.num_actions))
+    return env
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--num_envs", type=int, default=64)
@@ -103,20 +111,14 @@ def main() -> None:
     args = p.parse_args()
     print(f"cores: {os.cpu_count()}, envs: {args.num_envs}, torch threads: {torch.get_num_threads()}")
 
-    task = get_task("g1_mlp")  # flat terrain, no depth
-    env = G1TagaEnv(task.env, num_envs=args.num_envs)
-    for _ in range(10):
-        env.step(torch.zeros(args.num_envs, env.num_actions))
+    env = warm_env("g1_mlp", args.num_envs)  # flat terrain, no depth
     full, phys, tp, ratio = measure(env, args.windows, args.steps, with_threadpool=True)
     print(f"thread-pool mj_step loop      {tp:9.0f} env-steps/s")
     print(f"physics-only (batch.step)     {phys:9.0f} env-steps/s   physics/thread-pool = {phys / tp:.3f}")
     print(f"full env, no depth            {full:9.0f} env-steps/s   full/physics = {ratio:.3f}")
     del env
 
-    task = get_task("g1_taga")  # terrain grid, scan + depth at 30 Hz
-    env = G1TagaEnv(task.env, num_envs=args.num_envs)
-    for _ in range(10):
-        env.step(torch.zeros(args.num_envs, env.num_actions))
+    env = warm_env("g1_taga", args.num_envs)  # terrain grid, scan + depth at 30 Hz
     full_s, phys_s, _, ratio_s = measure(env, args.windows, args.steps, with_threadpool=False)
     print(f"physics-only on the grid      {phys_s:9.0f} env-steps/s")
     print(f"full env, scan + depth 30 Hz  {full_s:9.0f} env-steps/s   full/physics = {ratio_s:.3f}")

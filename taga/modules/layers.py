@@ -18,21 +18,23 @@ from rsl_rl.modules import MLP
 from rsl_rl.utils import resolve_nn_activation
 
 
-class DepthEncoder(nn.Module):
-    """CNN depth encoder phi_d: (B, C, H, W) -> e_d (B, out_dim).
+class ConvEncoder(nn.Module):
+    """Two strided convolutions, flatten, linear, activation: (B, C, H, W) -> (B, out_dim).
 
-    conv 5x5 stride 2 -> act -> conv 3x3 stride 2 -> act -> flatten -> linear -> act.
-    For the 1x36x64 image and the default channels (8, 16) this is 16x30 -> 7x14, 1568 features.
+    ``kernels`` are the two kernel sizes (both stride 2). The depth encoder phi_d uses (5, 3): for the 1x36x64
+    image that is 16x30 -> 7x14; the critic's scan encoder uses (3, 3): 21x21 -> 10x10 -> 4x4.
     """
 
-    def __init__(self, in_shape: tuple[int, int, int], channels: tuple[int, int], out_dim: int, activation: str):
+    def __init__(self, in_shape: tuple[int, int, int], channels: tuple[int, int], out_dim: int, activation: str,
+                 kernels: tuple[int, int]):
         super().__init__()
         c, h, w = (int(v) for v in in_shape)
         c1, c2 = (int(v) for v in channels)
+        k1, k2 = (int(v) for v in kernels)
         self.conv = nn.Sequential(
-            nn.Conv2d(c, c1, kernel_size=5, stride=2),
+            nn.Conv2d(c, c1, kernel_size=k1, stride=2),
             resolve_nn_activation(activation),
-            nn.Conv2d(c1, c2, kernel_size=3, stride=2),
+            nn.Conv2d(c1, c2, kernel_size=k2, stride=2),
             resolve_nn_activation(activation),
             nn.Flatten(),
         )
@@ -46,26 +48,18 @@ class DepthEncoder(nn.Module):
         return self.fc(self.conv(x))
 
 
-class ScanEncoder(nn.Module):
+class DepthEncoder(ConvEncoder):
+    """CNN depth encoder phi_d: conv 5x5/2 -> conv 3x3/2 -> linear -> e_d."""
+
+    def __init__(self, in_shape: tuple[int, int, int], channels: tuple[int, int], out_dim: int, activation: str):
+        super().__init__(in_shape, channels, out_dim, activation, kernels=(5, 3))
+
+
+class ScanEncoder(ConvEncoder):
     """Small CNN over the full (B, 3, M, M) scan (critic only): two 3x3 stride-2 convs, flatten, linear, act."""
 
     def __init__(self, in_shape: tuple[int, int, int], channels: tuple[int, int], out_dim: int, activation: str):
-        super().__init__()
-        c, h, w = (int(v) for v in in_shape)
-        c1, c2 = (int(v) for v in channels)
-        self.conv = nn.Sequential(
-            nn.Conv2d(c, c1, kernel_size=3, stride=2),
-            resolve_nn_activation(activation),
-            nn.Conv2d(c1, c2, kernel_size=3, stride=2),
-            resolve_nn_activation(activation),
-            nn.Flatten(),
-        )
-        with torch.no_grad():
-            flat = int(self.conv(torch.zeros(1, c, h, w)).shape[-1])
-        self.fc = nn.Sequential(nn.Linear(flat, out_dim), resolve_nn_activation(activation))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc(self.conv(x))
+        super().__init__(in_shape, channels, out_dim, activation, kernels=(3, 3))
 
 
 def crop_offsets(crop_size: int) -> torch.Tensor:
