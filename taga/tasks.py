@@ -79,11 +79,16 @@ class TaskCfg:
     """PPO numbers the train dict was built from."""
 
 
+STAGE2_TERRAIN_ROUGHNESS = 0.02
+"""Half range [m] of the stage-2 terrain height noise (the paper gives no amplitude)."""
+
+
 def _stage_env(env: EnvCfg, stage: int) -> EnvCfg:
     """Stage 2 (paper C.4): observation noise, depth degradation and dynamics randomisation on."""
     env.stage = stage
     env.observations.noise = stage == 2
     env.domain_rand.enabled = stage == 2
+    env.terrain.roughness = STAGE2_TERRAIN_ROUGHNESS if stage == 2 else 0.0
     return env
 
 

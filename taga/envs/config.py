@@ -100,6 +100,9 @@ class TerrainCfg:
     """Envs start on a level drawn uniformly from [0, max_init_level]."""
     seed: int = 0
     """Seed of the terrain generator."""
+    roughness: float = 0.0
+    """Stage-2 terrain perturbation (paper C.4): half range [m] of uniform height noise added to every grid
+    tile outside its spawn pad (stands in for the paper's Perlin roughness); 0 is clean terrain."""
 
 
 @dataclass(kw_only=True)

@@ -35,7 +35,8 @@ def _terrain_map(cfg: TerrainCfg) -> terrains.TerrainMap:
     if kind == "rough":
         return terrains.generate_grid(terrains.rough_grid_cfg(num_rows=cfg.num_rows), seed=cfg.seed)
     if kind == "grid":
-        return terrains.generate_grid(terrains.TerrainGridCfg(num_rows=cfg.num_rows, num_cols=cfg.num_cols), seed=cfg.seed)
+        grid = terrains.TerrainGridCfg(num_rows=cfg.num_rows, num_cols=cfg.num_cols, roughness=cfg.roughness)
+        return terrains.generate_grid(grid, seed=cfg.seed)
     if kind.startswith("eval:"):
         name = kind.split(":", 1)[1]
         if name not in terrains.EVAL_SET_NAMES:
