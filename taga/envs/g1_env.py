@@ -118,7 +118,7 @@ class G1TagaEnv(VecEnv):
         self.unstable_count = 0
         # stage-2 randomisation state
         self.delay_steps = torch.zeros(B, dtype=torch.long, device=dev)
-        self.action_history = z(B, 4, 29)
+        self.action_history = z(B, cfg.domain_rand.motor_delay_steps[1] + 1, 29)
         self.push_timer = z(B)
 
         self._assign_tiles(torch.arange(B, device=dev), initial=True)
