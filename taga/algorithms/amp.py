@@ -12,7 +12,6 @@ Why least squares and not BCE + R1: see docs/objectives.md.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -20,12 +19,15 @@ import torch.nn as nn
 from rsl_rl.modules import EmpiricalNormalization
 from rsl_rl.utils import resolve_nn_activation
 
+from taga.common.config import DictConfig
 from taga.common.amp import AMP_DIM
 
 
 @dataclass(kw_only=True)
-class AmpCfg:
+class AmpCfg(DictConfig):
     """Configuration of the AMP style reward (``amp_cfg`` of TagaPPO; ``None`` there is the --no-amp variant)."""
+
+    config_name = "amp_cfg"
 
     reward_coef: float = 0.04
     """eta: r~ = r_env + eta * r_AMP per policy step. The env scales its reward weights by dt = 0.02 s, so 0.04 is
@@ -80,21 +82,6 @@ class AmpCfg:
     0 turns it off. Measured on the replay data of a 300-iteration CPU run (docs/objectives.md): sigma 0 / 0.5 /
     1 / 2 gave policy-side accuracy 0.999 / 0.991 / 0.943 / 0.596 and style rewards 0.05 / 0.26 / 0.45 / 0.71
     (std 0.10 / 0.20 / 0.21 / 0.12): 1.0 keeps the most spread in the reward."""
-
-    def to_dict(self) -> dict:
-        """Plain dict for the rsl-rl algorithm config."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, cfg: dict | AmpCfg) -> AmpCfg:
-        """Build from a dict (as stored in the rsl-rl config), naming unknown keys."""
-        if isinstance(cfg, cls):
-            return cfg
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"amp_cfg has unknown keys {unknown}; known keys: {sorted(known)}")
-        return cls(**cfg)
 
 
 def lsgan_style_reward(d: torch.Tensor) -> torch.Tensor:

@@ -13,7 +13,6 @@ multiplies (1/K) x the usual SwAV-style loss (see docs/objectives.md).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,12 +21,15 @@ import torch.nn as nn
 import torch.nn.functional as F
 from rsl_rl.utils import resolve_nn_activation
 
+from taga.common.config import DictConfig
 from taga.common import layout
 
 
 @dataclass(kw_only=True)
-class CmoeCfg:
+class CmoeCfg(DictConfig):
     """Configuration of the CMoE contrastive loss (``cmoe_cfg`` of TagaPPO; ``None`` there disables it)."""
+
+    config_name = "cmoe_cfg"
 
     loss_coef: float = 1.0
     """lambda_c, the weight of L_con in the policy loss (the paper leaves it open)."""
@@ -58,21 +60,6 @@ class CmoeCfg:
 
     embed_dim: int | None = None
     """Width of e^g and e^h; None takes the actor's ``gate_embed_dim``."""
-
-    def to_dict(self) -> dict:
-        """Plain dict for the rsl-rl algorithm config."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, cfg: dict | CmoeCfg) -> CmoeCfg:
-        """Build from a dict (as stored in the rsl-rl config), naming unknown keys."""
-        if isinstance(cfg, cls):
-            return cfg
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"cmoe_cfg has unknown keys {unknown}; known keys: {sorted(known)}")
-        return cls(**cfg)
 
 
 @torch.no_grad()
