@@ -67,6 +67,8 @@ class G1TagaEnv(VecEnv):
         self.q_limits = torch.tensor(lim["position"], dtype=torch.float32, device=dev)
         self.dq_max = torch.tensor(lim["velocity"], dtype=torch.float32, device=dev)
         self.tau_max = torch.tensor(lim["effort"], dtype=torch.float32, device=dev)
+        self.gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=dev)
+        """World gravity; framelinacc sensors include -g, adding it back leaves the link's true acceleration."""
         self.weights = cfg.reward_weights if cfg.reward_weights is not None else reward_weights(cfg.stage)
         unknown = set(self.weights) - set(REWARD_TABLE)
         if unknown:
@@ -197,8 +199,7 @@ class G1TagaEnv(VecEnv):
             self.ddq = (dq - self.last_dq) / self.dt
             self.last_dq = dq
         body_vel, body_acc, ddq = self.last_body_vel, self.body_acc, self.ddq
-        gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=self.device)
-        hip_acc = torch.stack([(sens[:, s] + gravity_w) for s in self.s_hip_acc], dim=1).norm(dim=-1)
+        hip_acc = torch.stack([(sens[:, s] + self.gravity_w) for s in self.s_hip_acc], dim=1).norm(dim=-1)
 
         site_xpos = self._t(self.np_site_xpos)
         foot_pos = site_xpos[:, self.foot_site_ids]
