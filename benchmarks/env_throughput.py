@@ -7,8 +7,13 @@ Figures (env-steps/s, one env-step = one 20 ms policy step = 4 physics substeps)
 * full env: ``env.step`` without depth (proprio, scan, rewards, terminations, resets);
 * full env with sensors: height scan every step and depth ray-marched at 30 Hz, on the terrain grid.
 
-Every timed window starts from the same saved physics state (the envs' own), so physics cost is
-compared on the same contacts. Medians over windows. The last line is ``ratio <full with sensors/physics>``.
+Same states: each window times ``steps`` full env steps while recording every simulation's complete
+integration state (qpos, qvel, ctrl, warm-start, ...) before each physics call; physics-only and the thread
+pool then replay exactly those states (restoring is not timed), so all three step the same contacts, resets
+included. An earlier version stepped physics-only from one snapshot without resets: fallen robots kept
+their many body contacts and made that baseline ~1.5x slower than the physics inside env.step, which
+flattered the ratio. The full-env lines also print the time spent inside ``batch.step`` during the full
+step, a cross-check of the replayed figure. Medians over windows. The last line is ``ratio <full with sensors/physics>``.
 
     python benchmarks/env_throughput.py [--num_envs 64] [--windows 7] [--steps 25]
 """
@@ -32,32 +37,58 @@ from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.tasks import get_task  # noqa: E402
 
 
-def snapshot(env):
-    return env.np_qpos.copy(), env.np_qvel.copy(), env.np_ctrl.copy()
+class StateRecorder:
+    """Wraps ``env.batch.step`` to keep a copy of every simulation's full integration state before each call
+    (qpos, qvel, ctrl, warm-start, ...) and the time spent inside the call."""
+
+    def __init__(self, env):
+        self.env, self.states, self.inside = env, [], 0.0
+        self._step = env.batch.step
+
+    def __call__(self, *args, **kwargs):
+        self.states.append(self.env.batch.state.copy())
+        t = time.perf_counter()
+        self._step(*args, **kwargs)
+        self.inside += time.perf_counter() - t
+
+    def __enter__(self):
+        self.states, self.inside = [], 0.0
+        self.env.batch.step = self
+        return self
+
+    def __exit__(self, *exc):
+        del self.env.batch.step  # back to the class method
 
 
-def restore(env, snap):
-    qpos, qvel, ctrl = snap
-    env.np_qpos[:] = qpos
-    env.np_qvel[:] = qvel
-    env.np_ctrl[:] = ctrl
-    env.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+def time_env(env, actions, steps):
+    """Seconds for ``steps`` env.step calls, with the physics states they stepped and the time inside physics."""
+    with StateRecorder(env) as rec:
+        t = time.perf_counter()
+        for _ in range(steps):
+            env.step(actions)
+        full = time.perf_counter() - t
+    return full, rec.states, rec.inside
 
 
-def time_physics(env, snap, steps):
-    restore(env, snap)
-    t = time.perf_counter()
-    for _ in range(steps):
-        env.batch.step(nstep=env.cfg.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
-    return env.num_envs * steps / (time.perf_counter() - t)
+def time_physics(env, states):
+    """Seconds of ``batch.step`` alone from each recorded state (restoring a state is not timed)."""
+    batch, final = env.batch, env.batch.state.copy()
+    total = 0.0
+    for st in states:
+        batch.state[:] = st
+        batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+        t = time.perf_counter()
+        batch.step(nstep=env.cfg.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        total += time.perf_counter() - t
+    batch.state[:] = final
+    batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+    return total
 
 
-def time_threadpool(env, snap, steps, pool, datas, nthread):
-    qpos, qvel, ctrl = snap
+def time_threadpool(env, states, pool, datas, nthread):
+    """Seconds of a thread pool of per-env mj_step loops from each recorded state (restore not timed)."""
     m = env.model
-    for i, d in enumerate(datas):
-        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], ctrl[i]
-        mujoco.mj_forward(m, d)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
     chunks = np.array_split(np.arange(len(datas)), nthread)
 
     def run(ids):
@@ -65,34 +96,37 @@ def time_threadpool(env, snap, steps, pool, datas, nthread):
             for i in ids:
                 mujoco.mj_step(m, datas[i])
 
-    t = time.perf_counter()
-    for _ in range(steps):
+    total = 0.0
+    for st in states:
+        for i, d in enumerate(datas):
+            mujoco.mj_setState(m, d, st[i], spec)
+            mujoco.mj_forward(m, d)
+        t = time.perf_counter()
         list(pool.map(run, chunks))
-    return env.num_envs * steps / (time.perf_counter() - t)
-
-
-def time_env(env, actions, steps):
-    t = time.perf_counter()
-    for _ in range(steps):
-        env.step(actions)
-    return env.num_envs * steps / (time.perf_counter() - t)
+        total += time.perf_counter() - t
+    return total
 
 
 def measure(env, windows, steps, with_threadpool):
+    """Medians over windows of env-steps/s: full env, physics-only and thread pool on the full env's states."""
     nthread = os.cpu_count() or 1
+    n = env.num_envs * steps
     actions = torch.zeros(env.num_envs, env.num_actions)
     pool = ThreadPoolExecutor(nthread) if with_threadpool else None
     datas = [mujoco.MjData(env.model) for _ in range(env.num_envs)] if with_threadpool else None
-    full, phys, tp = [], [], []
+    full, phys, inside, tp = [], [], [], []
     for _ in range(windows):
-        snap = snapshot(env)
-        phys.append(time_physics(env, snap, steps))
+        t_full, states, t_inside = time_env(env, actions, steps)
+        full.append(n / t_full)
+        inside.append(t_inside / t_full)
+        phys.append(n / time_physics(env, states))
         if with_threadpool:
-            tp.append(time_threadpool(env, snap, steps, pool, datas, nthread))
-        restore(env, snap)
-        full.append(time_env(env, actions, steps))
+            tp.append(n / time_threadpool(env, states, pool, datas, nthread))
     med = statistics.median
-    return med(full), med(phys), (med(tp) if tp else None), med([f / p for f, p in zip(full, phys)])
+    return {
+        "full": med(full), "physics": med(phys), "threadpool": med(tp) if tp else None,
+        "ratio": med([f / p for f, p in zip(full, phys)]), "inside": med(inside),
+    }
 
 
 def warm_env(task_name: str, num_envs: int) -> G1TagaEnv:
@@ -112,17 +146,20 @@ def main() -> None:
     print(f"cores: {os.cpu_count()}, envs: {args.num_envs}, torch threads: {torch.get_num_threads()}")
 
     env = warm_env("g1_mlp", args.num_envs)  # flat terrain, no depth
-    full, phys, tp, ratio = measure(env, args.windows, args.steps, with_threadpool=True)
-    print(f"thread-pool mj_step loop      {tp:9.0f} env-steps/s")
-    print(f"physics-only (batch.step)     {phys:9.0f} env-steps/s   physics/thread-pool = {phys / tp:.3f}")
-    print(f"full env, no depth            {full:9.0f} env-steps/s   full/physics = {ratio:.3f}")
+    r = measure(env, args.windows, args.steps, with_threadpool=True)
+    print(f"thread-pool mj_step loop      {r['threadpool']:9.0f} env-steps/s")
+    print(f"physics-only (batch.step)     {r['physics']:9.0f} env-steps/s   physics/thread-pool = "
+          f"{r['physics'] / r['threadpool']:.3f}")
+    print(f"full env, no depth            {r['full']:9.0f} env-steps/s   full/physics = {r['ratio']:.3f}   "
+          f"(time inside batch.step: {r['inside']:.3f} of the full step)")
     del env
 
     env = warm_env("g1_taga", args.num_envs)  # terrain grid, scan + depth at 30 Hz
-    full_s, phys_s, _, ratio_s = measure(env, args.windows, args.steps, with_threadpool=False)
-    print(f"physics-only on the grid      {phys_s:9.0f} env-steps/s")
-    print(f"full env, scan + depth 30 Hz  {full_s:9.0f} env-steps/s   full/physics = {ratio_s:.3f}")
-    print(f"ratio {ratio_s:.3f}")
+    r = measure(env, args.windows, args.steps, with_threadpool=False)
+    print(f"physics-only on the grid      {r['physics']:9.0f} env-steps/s")
+    print(f"full env, scan + depth 30 Hz  {r['full']:9.0f} env-steps/s   full/physics = {r['ratio']:.3f}   "
+          f"(time inside batch.step: {r['inside']:.3f} of the full step)")
+    print(f"ratio {r['ratio']:.3f}")
 
 
 if __name__ == "__main__":

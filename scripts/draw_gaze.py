@@ -45,7 +45,7 @@ def main() -> None:
     env.np_qpos[:, 0] += args.ahead
     env.batch.forward()
     env._state = env._build_state(advance=False)
-    env._compute_sensors(torch.ones(len(TYPES), dtype=torch.bool))
+    env._compute_sensors(torch.arange(len(TYPES)))
     obs = env._compute_obs()
     info = policy.inspect(obs)
     size, pad = 300, 30

@@ -51,7 +51,7 @@ def main() -> None:
     env.np_qpos[:, 0] += args.ahead  # step up to the course so the scan reaches the feature
     env.batch.forward()
     env._state = env._build_state(advance=False)
-    env._compute_sensors(torch.ones(len(TYPES), dtype=torch.bool))
+    env._compute_sensors(torch.arange(len(TYPES)))
     depth = env.depth_buf[:, 0].numpy()
     scan = env.scan_buf.numpy()
     rows = []

@@ -327,14 +327,14 @@ def depth_agreement(hm, model, cfg, pos, rot, metric, k):
 
 
 def test_depth_matches_mj_multiray(terrain):
-    """Pixels on tops agree with the default hfield; with walls too once the hfield's ramps are narrow (k = 4).
+    """The env's camera (cast against the hfield surface) agrees with mj_multiRay on virtually every pixel.
 
-    The cast is exact for the cell map; the hfield turns each wall into a ramp of width c / k, which displaces
-    the wall faces (23 % of pixels over this terrain) by up to c / (2k): docs/sensors.md has the figures.
+    The cell cast (surface_samples_per_cell=0) is exact for the ideal map with vertical walls; the hfield
+    turns each wall into a ramp of width c / k, displacing the wall faces (23 % of pixels over this terrain)
+    by up to c / (2k): that cast agrees on tops, not on all walls. docs/sensors.md has the figures.
     """
     hm, model, _, _ = terrain
     cfg = DepthCameraCfg()
-    cam = DepthCamera(cfg, hm)
     rng = np.random.default_rng(6)
     b = 5
     pos = np.stack([rng.uniform(-1.0, 1.5, b), rng.uniform(-1.2, 1.5, b), np.zeros(b)], -1)
@@ -342,15 +342,53 @@ def test_depth_matches_mj_multiray(terrain):
     rot = np.stack([look_at(rng.uniform(-0.6, 0.6), rng.uniform(0.6, 1.0)) for _ in range(b)])
     pos[-1] = (4.5, 0.5, 1.4)
     rot[-1] = look_at(np.pi + 0.2, 0.7)  # from the block patch back over the box and the gap
-    metric = cam.render(pos.astype(np.float32), rot.astype(np.float32), metric=True)[:, 0].reshape(b, -1)
+    hf_cam = DepthCamera(DepthCameraCfg(surface_samples_per_cell=K), hm)
+    metric = hf_cam.render(pos.astype(np.float32), rot.astype(np.float32), metric=True)[:, 0].reshape(b, -1)
     total, agree, tops, tops_agree = depth_agreement(hm, model, cfg, pos, rot, metric, K)
     assert total > 0.8 * b * 36 * 64 and tops > 0.5 * total
-    assert tops_agree / tops >= 0.999, f"tops: {tops_agree / tops:.4f} of {tops} within 2 cm"
-    assert agree / total >= 0.97, f"all: {agree / total:.4f} of {total} within 2 cm (k={K})"
+    assert agree / total >= 0.999, f"hfield cast: {agree / total:.4f} of {total} terrain pixels within 2 cm"
+    cells = DepthCamera(cfg, hm).render(pos.astype(np.float32), rot.astype(np.float32), metric=True)[:, 0].reshape(b, -1)
+    total, agree, tops, tops_agree = depth_agreement(hm, model, cfg, pos, rot, cells, K)
+    assert tops_agree / tops >= 0.999, f"cell cast, tops: {tops_agree / tops:.4f} of {tops} within 2 cm"
+    assert 0.9 <= agree / total < 0.99, f"cell cast, all: {agree / total:.4f} (walls are ramps in the hfield)"
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_depth_hfield_cast_is_exact_for_any_sampling(k):
+    """Against mj_multiRay on hfields with 1 and 3 samples per cell (MuJoCo's triangle split included):
+    z-depth equal to 1 mm on >= 99.9 % of the terrain pixels, and no pixel off by more than 2 cm."""
+    h = make_terrain(1)[20:120, 40:110].copy()
+    origin = (-0.7, 0.3)
     spec = mujoco.MjSpec()
-    add_heightmap_hfields(spec, hm.heights, CELL, ORIGIN, tile_cells=48, samples_per_cell=4)
-    total, agree, _, _ = depth_agreement(hm, spec.compile(), cfg, pos[:3], rot[:3], metric[:3], 4)
-    assert agree / total >= 0.99, f"{agree / total:.4f} of {total} terrain pixels within 2 cm of mj_multiRay (k=4)"
+    add_heightmap_hfields(spec, h, CELL, origin, tile_cells=40, samples_per_cell=k)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    hm = Heightmap(h, CELL, origin)
+    cfg = DepthCameraCfg(surface_samples_per_cell=k)
+    rng = np.random.default_rng(k)
+    b = 4
+    pos = np.stack([rng.uniform(0.0, 3.0, b), rng.uniform(0.8, 3.0, b), np.zeros(b)], -1)
+    pos[:, 2] = hm.height_at(pos[:, :2]) + rng.uniform(0.8, 1.4, b)
+    rot = np.stack([look_at(rng.uniform(-np.pi, np.pi), rng.uniform(0.5, 1.1)) for _ in range(b)])
+    metric = DepthCamera(cfg, hm).render(pos, rot, metric=True)[:, 0].reshape(b, -1)
+    x_lo, x_hi, y_lo, y_hi = hm.extent
+    n = close = 0
+    for e in range(b):
+        dirs = cfg.ray_directions(rot[e]).reshape(-1, 3)
+        norm = np.linalg.norm(dirs, axis=1)
+        dist = np.empty(len(dirs))
+        mujoco.mj_multiRay(model, data, pos[e], (dirs / norm[:, None]).ravel(), None, 1, -1,
+                           np.empty(len(dirs), np.int32), dist, None, len(dirs), 20.0)
+        mj = np.where(dist >= 0, dist / norm, np.inf)
+        hit = pos[e] + np.where(np.isfinite(mj), mj, 0.0)[:, None] * dirs
+        inside = (mj <= cfg.far) & (hit[:, 0] > x_lo) & (hit[:, 0] < x_hi) & (hit[:, 1] > y_lo) & (hit[:, 1] < y_hi)
+        err = np.abs(np.clip(mj, 0, cfg.far) - np.clip(metric[e], 0, cfg.far))[inside]
+        n += inside.sum()
+        close += (err <= 1e-3).sum()
+        assert err.max() <= 0.02, f"k={k}: worst pixel off by {err.max():.4f} m"
+    assert n > 0.5 * b * 36 * 64
+    assert close / n >= 0.999, f"k={k}: {close / n:.4f} of {n} pixels within 1 mm"
 
 
 def test_depth_out_buffer_views_and_errors():

@@ -10,6 +10,7 @@ ray-march at 30 Hz) -> observation groups. Nothing in the step path loops over e
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import gymnasium as gym
 import mujoco
@@ -27,7 +28,7 @@ from taga.envs.mdp.rewards import REWARD_TABLE, reward_weights
 from taga.envs.mdp.state import MdpState
 from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
 from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
-from taga.envs.scene import SceneTerrain, build_scene_terrain
+from taga.envs.scene import HFIELD_SAMPLES_PER_CELL, SceneTerrain, build_scene_terrain
 from taga.envs.sensors import DepthCamera, DepthCameraCfg, DepthDegradeCfg, HeightScanCfg, degrade_depth, height_scan
 
 GRAVITY = 9.81
@@ -79,9 +80,20 @@ class G1TagaEnv(VecEnv):
         # ---- sensors
         self.scan_cfg = HeightScanCfg()
         self.scan_offsets = self.scan_cfg.grid_offsets()
-        self.depth_cam = DepthCamera(DepthCameraCfg(), self.terrain.heightmap) if cfg.observations.depth else None
+        r = np.linalg.norm(self.scan_offsets.astype(np.float64), axis=1)
+        self._flat_gate_idx = torch.as_tensor(np.nonzero(r <= cfg.observations.flat_gate_radius)[0], device=dev)
+        if self._flat_gate_idx.numel() == 0:
+            raise ValueError(f"flat_gate_radius {cfg.observations.flat_gate_radius} m covers no height-scan point")
+        # the camera sees the surface the robot collides with: the scene's hfield, not the ideal cell walls
+        cam_cfg = DepthCameraCfg(surface_samples_per_cell=HFIELD_SAMPLES_PER_CELL)
+        self.depth_cam = DepthCamera(cam_cfg, self.terrain.heightmap) if cfg.observations.depth else None
         self.depth_degrade = DepthDegradeCfg()
         self.depth_period = 1.0 / cfg.observations.depth_rate_hz
+        # Frames due by the camera clock are rendered on a worker thread while the main thread computes the
+        # state, rewards, terminations and resets (the numba kernel releases the GIL; torch runs on one
+        # thread in the step, so a core would otherwise idle): see _start_depth / _compute_sensors.
+        self._render_pool = ThreadPoolExecutor(1, thread_name_prefix="taga-depth") if self.depth_cam is not None else None
+        self._render_job = None
 
         # ---- buffers
         B = num_envs
@@ -127,7 +139,7 @@ class G1TagaEnv(VecEnv):
         self._setup_domain_rand()
         self._reset_envs(torch.arange(B, device=dev))
         self._state = self._build_state(advance=False)
-        self._compute_sensors(torch.ones(B, dtype=torch.bool, device=dev))
+        self._compute_sensors(torch.arange(B, device=dev))
         self._obs = self._compute_obs()
         self._build_spaces()
 
@@ -254,14 +266,13 @@ class G1TagaEnv(VecEnv):
         self.last_contact = contact
 
     def _flat_gate(self) -> torch.Tensor:
-        oc = self.cfg.observations
-        z = self.scan_buf[:, 2]
-        r = torch.sqrt(self.scan_buf[:, 0].square() + self.scan_buf[:, 1].square())
-        near = r <= oc.flat_gate_radius
-        big = torch.finfo(z.dtype).max
-        zmax = torch.where(near, z, -big).amax(dim=(1, 2))
-        zmin = torch.where(near, z, big).amin(dim=(1, 2))
-        return ((zmax - zmin) < oc.flat_gate_range).float()
+        """G_flat from the last height scan: 1 where its heights within flat_gate_radius span < flat_gate_range.
+
+        The scan's x, y channels are its fixed grid offsets, so the points within the radius are fixed too
+        (``_flat_gate_idx``, chosen once); only their heights are read here.
+        """
+        z = self.scan_buf[:, 2].reshape(self.num_envs, -1)[:, self._flat_gate_idx]
+        return ((z.amax(dim=1) - z.amin(dim=1)) < self.cfg.observations.flat_gate_range).float()
 
     # ------------------------------------------------------------------------------ VecEnv API
 
@@ -296,6 +307,7 @@ class G1TagaEnv(VecEnv):
         self.sim_steps += 1
 
         unstable = self._unstable()
+        self._start_depth(self._depth_clock_tick() & ~unstable)
         s = self._build_state()
         self._update_commands(s)
 
@@ -326,8 +338,7 @@ class G1TagaEnv(VecEnv):
             self._curriculum(reset_ids)
             self._reset_envs(reset_ids)
             self._state = self._build_state(advance=False)
-        refresh = self._depth_due(reset_ids)
-        self._compute_sensors(refresh)
+        self._compute_sensors(reset_ids)
         self._obs = self._compute_obs()
         return self._obs, rew, dones.float(), extras
 
@@ -492,39 +503,68 @@ class G1TagaEnv(VecEnv):
 
     # ------------------------------------------------------------------------------ sensors, obs
 
-    def _depth_due(self, reset_ids: torch.Tensor) -> torch.Tensor:
+    def _depth_clock_tick(self) -> torch.Tensor:
+        """Advance every env's camera clock by one policy step; True where a new frame is due."""
         self.depth_clock += self.dt
         due = self.depth_clock >= self.depth_period - 1e-9
         self.depth_clock = torch.where(due, self.depth_clock - self.depth_period, self.depth_clock)
-        due[reset_ids] = True
         return due
 
-    def _compute_sensors(self, depth_refresh: torch.Tensor) -> None:
+    def _start_depth(self, due: torch.Tensor) -> None:
+        """Start rendering the frames of the ``due`` envs at their current camera poses on the worker thread.
+
+        The poses are copied here: resets later in the step rewrite MuJoCo's bound camera arrays. Envs that
+        reset in this step are rendered again at their new pose in ``_compute_sensors``.
+        """
+        if self._render_job is not None:  # a step that raised left its job behind: never run two kernels at once
+            self._render_job[1].result()
+            self._render_job = None
+        if self.depth_cam is None or not bool(due.any()):
+            return
+        ids = due.cpu().nonzero(as_tuple=False).flatten()
+        np_ids = ids.numpy()
+        pos = np.ascontiguousarray(self.np_cam_pos[np_ids, 0], np.float64)
+        rot = np.ascontiguousarray(self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), np.float64)
+        self._render_job = (ids, self._render_pool.submit(self.depth_cam.render, pos, rot))
+
+    def _compute_sensors(self, reset_ids: torch.Tensor) -> None:
+        """Height scan of every env; depth frames of the envs due (worker thread) and of the reset envs."""
         hm, oc = self.terrain.heightmap, self.cfg.observations
+        job, self._render_job = self._render_job, None
+        frames = job[1].result() if job is not None else None  # joined before any other numba kernel runs
         yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
         drift = None
         if oc.noise:
             drift = ((torch.rand(self.num_envs, 2, generator=self.rng) * 2 - 1) * oc.scan_drift).numpy()
         height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets, self._scan_cpu.numpy(), drift=drift)
         self.scan_buf = self._scan_cpu.to(self.device, copy=True)
-        if self.depth_cam is None or not bool(depth_refresh.any()):
+        if self.depth_cam is None:
             return
-        cam_pos, cam_rot = self.np_cam_pos[:, 0], self.np_cam_mat[:, 0].reshape(-1, 3, 3)
-        if bool(depth_refresh.all()):
-            ids = None
-            self.depth_cam.render(cam_pos, cam_rot, self._depth_cpu.numpy())
-            fresh = self._depth_cpu
-        else:
-            ids = depth_refresh.cpu().nonzero(as_tuple=False).flatten()
+        fresh = torch.zeros(self.num_envs, dtype=torch.bool)
+        if job is not None:
+            self._depth_cpu[job[0]] = torch.from_numpy(frames)
+            fresh[job[0]] = True
+        if reset_ids.numel() > 0:
+            ids = reset_ids.cpu()
             np_ids = ids.numpy()
-            fresh = torch.from_numpy(self.depth_cam.render(cam_pos[np_ids], cam_rot[np_ids]))
+            self._depth_cpu[ids] = torch.from_numpy(
+                self.depth_cam.render(self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3)))
+            fresh[ids] = True
+        if not bool(fresh.any()):
+            return
         if self.cfg.domain_rand.enabled:
-            fresh = degrade_depth(fresh, self.rng, self.depth_degrade)
-        if ids is None:
-            self._depth_cpu.copy_(fresh)
-        else:
-            self._depth_cpu[ids] = fresh
+            ids = fresh.nonzero(as_tuple=False).flatten()
+            self._depth_cpu[ids] = degrade_depth(self._depth_cpu[ids], self.rng, self.depth_degrade)
         self.depth_buf = self._depth_cpu.to(self.device, copy=True)
+
+    def close(self) -> None:
+        """Stop the depth worker thread (the env is unusable afterwards)."""
+        if self._render_pool is not None:
+            if self._render_job is not None:
+                self._render_job[1].result()
+                self._render_job = None
+            self._render_pool.shutdown(wait=True)
+            self._render_pool = None
 
     def _frame(self) -> torch.Tensor:
         s, oc = self._state, self.cfg.observations

@@ -24,6 +24,10 @@ WALKABLE_ABOVE_FLOOR = 0.25
 HFIELD_TILE_CELLS = 160
 """Edge of one MuJoCo hfield in cells (8 m at 5 cm), independent of the terrain's own tiles: DESIGN.md
 measured per-tile hfields ~20% faster than one huge one; the last hfield of a row may be partial."""
+HFIELD_SAMPLES_PER_CELL = 2
+"""hfield samples per heightmap cell and axis: walls become ramps c / k wide (2.5 cm). k = 4 narrows them but
+made physics ~33 % slower and the hfield data 4x larger (docs/sensors.md); the depth camera casts against
+this same surface (DepthCameraCfg.surface_samples_per_cell)."""
 BOUNDS_MARGIN = 0.5
 """The pelvis leaves the valid terrain this close to the map's edge [m]."""
 
@@ -71,7 +75,7 @@ class SceneTerrain:
     def add_to_spec(self, spec: mujoco.MjSpec) -> list[str]:
         hm = self.heightmap
         return add_heightmap_hfields(
-            spec, hm.heights, hm.cell_size, hm.origin, HFIELD_TILE_CELLS,
+            spec, hm.heights, hm.cell_size, hm.origin, HFIELD_TILE_CELLS, samples_per_cell=HFIELD_SAMPLES_PER_CELL,
             geom_kwargs={"contype": TERRAIN_CONTYPE, "conaffinity": ROBOT_CONTYPE},
         )
 

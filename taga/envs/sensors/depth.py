@@ -55,6 +55,11 @@ class DepthCameraCfg:
     """Edge of the max-height blocks used to skip empty space, in cells (a speed knob; results are exact)."""
     update_hz: float = 30.0
     """Frame rate of the camera; the env renders a new frame when 1/update_hz has passed (paper: 30 Hz)."""
+    surface_samples_per_cell: int = 0
+    """Which surface the rays meet. 0: the heightmap's piecewise-constant cells (vertical walls). k >= 1: the
+    MuJoCo hfield ``add_heightmap_hfields(..., samples_per_cell=k)`` builds from the same heightmap (walls
+    are ramps of width c / k, each sample square split into two triangles as MuJoCo does), i.e. exactly the
+    geometry the robot collides with. The env uses the scene's k."""
 
     def __post_init__(self):
         if not (0 < self.near < self.far):
@@ -63,6 +68,8 @@ class DepthCameraCfg:
             raise ValueError(f"fields of view must be in (0, 180) deg, got {self.hfov_deg}, {self.vfov_deg}")
         if self.width < 1 or self.height < 1 or self.block_cells < 1:
             raise ValueError("width, height and block_cells must be positive")
+        if self.surface_samples_per_cell < 0:
+            raise ValueError(f"surface_samples_per_cell must be >= 0, got {self.surface_samples_per_cell}")
 
     @property
     def fx(self) -> float:
@@ -122,8 +129,11 @@ def _dda_setup(g0, u, inv_u, i, size):
 def cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
     """First t in [0, tmax] where p + t d meets the 2.5-D terrain, or -1.0 if none.
 
-    Two nested DDAs in cell units: over ``bs`` x ``bs`` blocks (skipped when the ray stays above the block's
-    max over the block's t-interval), and over the cells of a block that may be hit.
+    ``hmax`` is any upper bound of the terrain height along the ray's path for t in [0, tmax] (the global
+    maximum, or the bound of a pixel row's fan from ``_fan_top``); a ray starting above it is first advanced
+    to where it descends to ``hmax``. Then two nested DDAs in cell units: over ``bs`` x ``bs`` blocks
+    (skipped when the ray stays above the block's max over the block's t-interval), and over the cells of a
+    block that may be hit.
     """
     nx, ny = heights.shape
     nbx, nby = bmax.shape
@@ -131,7 +141,7 @@ def cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tma
     if pz > hmax:
         if dz >= 0.0:
             return -1.0
-        t = (hmax - pz) / dz  # the ray cannot meet the terrain above its global maximum
+        t = (hmax - pz) / dz  # the ray cannot meet the terrain above its maximum
         if t >= tmax:
             return -1.0
     gx0 = (px - x0) * inv_c
@@ -187,13 +197,217 @@ def cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tma
     return -1.0
 
 
-@numba.njit(cache=True, parallel=True)
-def _render_kernel(heights, bmax, bs, inv_c, x0, y0, hmax, pos, rot, u, v, near, far, metric, out):
+@numba.njit(cache=True, inline="always")
+def _sample_cell(i, inv_k, n):
+    """Cell of hfield sample i along an axis of n cells: floor(i / k) clamped, without an integer division
+    ((i + 0.5) / k is never within 0.5 / k of an integer, so float rounding cannot change the floor)."""
+    return _clampi(int(np.floor((i + 0.5) * inv_k)), n)
+
+
+@numba.njit(cache=True, inline="always")
+def _seg_hit(ta, tb, fa, fb):
+    """Root of a function linear on [ta, tb] with values fa > 0 and fb <= 0."""
+    return ta + (tb - ta) * fa / (fa - fb)
+
+
+@numba.njit(cache=True, inline="always")
+def _square_hit(heights, inv_k, i, j, gx0, gy0, ux, uy, pz, dz, ta, tb):
+    """First t in [ta, tb] where the ray meets the two triangles of hfield sample square (i, j), or -1.
+
+    Square coordinates: the ray is at (gx0 + ux t, gy0 + uy t) in sample units. MuJoCo splits the square
+    along its (i, j)-(i+1, j+1) diagonal: for fractional (u, v) with u >= v the plane through samples
+    00, 10, 11, else through 00, 01, 11 (checked against mj_ray in the tests).
+    """
+    nx, ny = heights.shape
+    cx0 = _sample_cell(i, inv_k, nx)
+    cx1 = _sample_cell(i + 1, inv_k, nx)
+    cy0 = _sample_cell(j, inv_k, ny)
+    cy1 = _sample_cell(j + 1, inv_k, ny)
+    h00 = heights[cx0, cy0]
+    if cx0 == cx1 and cy0 == cy1:
+        h10 = h01 = h11 = h00  # the square lies inside one cell
+    else:
+        h10 = heights[cx1, cy0]
+        h01 = heights[cx0, cy1]
+        h11 = heights[cx1, cy1]
+    za = pz + dz * ta
+    zb = pz + dz * tb
+    if h00 == h10 and h00 == h01 and h00 == h11:  # flat square, the common case
+        if za <= h00:
+            return ta
+        if zb <= h00:
+            return (h00 - pz) / dz
+        return -1.0
+    if min(za, zb) > max(h00, h10, h01, h11):
+        return -1.0
+    # split [ta, tb] where the ray crosses the diagonal u = v
+    u0 = gx0 - i
+    v0 = gy0 - j
+    w = ux - uy
+    tm = tb
+    if w != 0.0:
+        td = (v0 - u0) / w
+        if ta < td < tb:
+            tm = td
+    t0 = ta
+    for seg in range(2):
+        t1 = tm if seg == 0 else tb
+        if t1 > t0:
+            th = 0.5 * (t0 + t1)
+            if (u0 + ux * th) >= (v0 + uy * th):
+                a, bu, bv = h00, h10 - h00, h11 - h10
+            else:
+                a, bu, bv = h00, h11 - h01, h01 - h00
+            f0 = pz + dz * t0 - (a + bu * (u0 + ux * t0) + bv * (v0 + uy * t0))
+            if f0 <= 0.0:
+                return t0
+            f1 = pz + dz * t1 - (a + bu * (u0 + ux * t1) + bv * (v0 + uy * t1))
+            if f1 <= 0.0:
+                return _seg_hit(t0, t1, f0, f1)
+        t0 = t1
+        if tm >= tb:
+            break
+    return -1.0
+
+
+@numba.njit(cache=True)
+def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
+    """First t in [0, tmax] where p + t d meets the hfield of ``heights`` with k samples per cell, or -1.0.
+
+    Walks cells like ``cast_ray``, with the hfield bounded per cell: over a cell's area the surface lies
+    within the min ``lo3`` and max ``hi3`` of the 3 x 3 cells around it (its samples mix only those), and
+    is the flat cell top where the two agree. A cell the ray may touch whose neighbourhood is not flat
+    (within c / (2k) of a wall) is resolved exactly, sample square by sample square (``_square_hit``).
+    ``bmax`` is ``block_max(hi3, bs)``.
+    """
+    nx, ny = heights.shape
+    nbx, nby = bmax.shape
+    t = 0.0
+    if pz > hmax:
+        if dz >= 0.0:
+            return -1.0
+        t = (hmax - pz) / dz
+        if t >= tmax:
+            return -1.0
+    gx0 = (px - x0) * inv_c
+    gy0 = (py - y0) * inv_c
+    ux = dx * inv_c
+    uy = dy * inv_c
+    inv_ux = 1.0 / ux if ux != 0.0 else np.inf
+    inv_uy = 1.0 / uy if uy != 0.0 else np.inf
+    # the same ray in sample-square units (sample s of the map sits at cell coordinate (s + 0.5) / k)
+    sx0 = gx0 * k - 0.5
+    sy0 = gy0 * k - 0.5
+    vx = ux * k
+    vy = uy * k
+    inv_k = 1.0 / k
+    te = t + _EPS_T
+    bx = int(np.floor((gx0 + ux * te) / bs))
+    by = int(np.floor((gy0 + uy * te) / bs))
+    tbx, dtbx, sbx = _dda_setup(gx0, ux, inv_ux, bx, bs)
+    tby, dtby, sby = _dda_setup(gy0, uy, inv_uy, by, bs)
+    z0 = pz + dz * t
+    while t < tmax:
+        tb = min(tbx, tby, tmax)
+        z1 = pz + dz * tb
+        if min(z0, z1) <= bmax[_clampi(bx, nbx), _clampi(by, nby)]:
+            te = t + _EPS_T
+            ix = int(np.floor(gx0 + ux * te))
+            iy = int(np.floor(gy0 + uy * te))
+            tx, dtx, sx = _dda_setup(gx0, ux, inv_ux, ix, 1)
+            ty, dty, sy = _dda_setup(gy0, uy, inv_uy, iy, 1)
+            tc = t
+            zc = z0
+            while True:
+                tn = min(tx, ty, tb)
+                zn = pz + dz * tn
+                cx = _clampi(ix, nx)
+                cy = _clampi(iy, ny)
+                if min(zc, zn) <= hi3[cx, cy]:
+                    h = lo3[cx, cy]
+                    if h == hi3[cx, cy]:  # flat neighbourhood: the hfield is the cell top here
+                        if zc <= h:
+                            return tc
+                        return (h - pz) / dz
+                    # near a wall: the sample squares the ray crosses over [tc, tn]
+                    te = tc + _EPS_T
+                    i = int(np.floor(sx0 + vx * te))
+                    j = int(np.floor(sy0 + vy * te))
+                    qx, dqx, si = _dda_setup(sx0, vx, inv_ux * inv_k, i, 1)
+                    qy, dqy, sj = _dda_setup(sy0, vy, inv_uy * inv_k, j, 1)
+                    ta = tc
+                    while True:
+                        tq = min(qx, qy, tn)
+                        hit = _square_hit(heights, inv_k, i, j, sx0, sy0, vx, vy, pz, dz, ta, tq)
+                        if hit >= 0.0:
+                            return hit
+                        if tq >= tn:
+                            break
+                        if qx <= qy:
+                            i += si
+                            qx += dqx
+                        else:
+                            j += sj
+                            qy += dqy
+                        ta = tq
+                if tn >= tb:
+                    break
+                if tx <= ty:
+                    ix += sx
+                    tx += dtx
+                else:
+                    iy += sy
+                    ty += dty
+                tc = tn
+                zc = zn
+        t = tb
+        z0 = z1
+        if tbx <= tby:
+            bx += sbx
+            tbx += dtbx
+        else:
+            by += sby
+            tby += dtby
+    return -1.0
+
+
+def neighbourhood_range(heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(max, min) of each cell's 3 x 3 neighbourhood (edge cells repeat the border), float32 C arrays."""
+    p = np.pad(heights, 1, mode="edge")
+    nx, ny = heights.shape
+    views = [p[i:i + nx, j:j + ny] for i in range(3) for j in range(3)]
+    return np.ascontiguousarray(np.max(views, axis=0)), np.ascontiguousarray(np.min(views, axis=0))
+
+
+@numba.njit(cache=True)
+def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
+    """Max block height over the xy bounding box of the triangle (a, b, c) (clamped to the block map).
+
+    A pixel row's rays for t in [0, far] sweep the triangle spanned by the camera centre and the far
+    points of the row's two end rays (the rays are affine in the column tangent), so this bounds the
+    terrain any of them can meet.
+    """
+    nbx, nby = bmax.shape
+    i0 = _clampi(int(np.floor((min(ax, bx, cx) - x0) * inv_bc)), nbx)
+    i1 = _clampi(int(np.floor((max(ax, bx, cx) - x0) * inv_bc)), nbx)
+    j0 = _clampi(int(np.floor((min(ay, by, cy) - y0) * inv_bc)), nby)
+    j1 = _clampi(int(np.floor((max(ay, by, cy) - y0) * inv_bc)), nby)
+    top = -np.inf
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            top = max(top, bmax[i, j])
+    return top
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _render_kernel(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+    """k = 0: cast against the cells; k >= 1: against the hfield (hi3, lo3 from ``neighbourhood_range``)."""
     nb, nh, nw = out.shape
     inv_range = 1.0 / (far - near)
-    for k in numba.prange(nb * nh):
-        b = k // nh
-        r = k % nh
+    inv_bc = inv_c / bs
+    for row in numba.prange(nb * nh):
+        b = row // nh
+        r = row % nh
         px = np.float64(pos[b, 0])
         py = np.float64(pos[b, 1])
         pz = np.float64(pos[b, 2])
@@ -205,10 +419,19 @@ def _render_kernel(heights, bmax, bs, inv_c, x0, y0, hmax, pos, rot, u, v, near,
         rx = np.float64(rot[b, 0, 0])
         ry = np.float64(rot[b, 1, 0])
         rz = np.float64(rot[b, 2, 0])
+        ua = u[0]
+        ub = u[nw - 1]
+        top = _fan_top(bmax, inv_bc, x0, y0, px, py,
+                       px + far * (ua * rx + bxw), py + far * (ua * ry + byw),
+                       px + far * (ub * rx + bxw), py + far * (ub * ry + byw))
         for c in range(nw):
             uc = u[c]
-            t = cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz,
-                         uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
+            if k == 0:
+                t = cast_ray(heights, bmax, bs, inv_c, x0, y0, top, px, py, pz,
+                             uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
+            else:
+                t = cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, top, px, py, pz,
+                                    uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
             if metric:
                 out[b, r, c] = t if t >= 0.0 else np.inf
             elif t < 0.0:
@@ -237,8 +460,12 @@ class DepthCamera:
     def set_heightmap(self, heightmap: Heightmap) -> None:
         """Use a new terrain (rebuilds the block max-height map)."""
         self.heightmap = heightmap
-        self._bmax = block_max(heightmap.heights, self.cfg.block_cells)
-        self._hmax = float(heightmap.heights.max())
+        if self.cfg.surface_samples_per_cell == 0:
+            self._hi3 = self._lo3 = np.zeros((1, 1), np.float32)  # unused by the cell cast
+            self._bmax = block_max(heightmap.heights, self.cfg.block_cells)
+        else:
+            self._hi3, self._lo3 = neighbourhood_range(heightmap.heights)
+            self._bmax = block_max(self._hi3, self.cfg.block_cells)
 
     def alloc(self, num_envs: int) -> np.ndarray:
         """A (B, 1, H, W) float32 output buffer."""
@@ -263,8 +490,13 @@ class DepthCamera:
         if pos.shape != (b, 3) or rot.shape != (b, 3, 3):
             raise ValueError(f"pos must be ({b}, 3) and rot ({b}, 3, 3), got {pos.shape} and {rot.shape}")
         hm = self.heightmap
-        _render_kernel(hm.heights, self._bmax, cfg.block_cells, 1.0 / hm.cell_size, hm.origin[0], hm.origin[1],
-                       self._hmax, pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)
+        # contiguous float64 poses: the kernel compiled for C-contiguous arrays runs ~10 % faster than on the
+        # strided views of MuJoCo's bound cam_xpos / cam_xmat
+        pos = np.ascontiguousarray(pos, np.float64)
+        rot = np.ascontiguousarray(rot, np.float64)
+        _render_kernel(hm.heights, self._hi3, self._lo3, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
+                       hm.origin[0], hm.origin[1], int(cfg.surface_samples_per_cell),
+                       pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)
         return out
 
 
@@ -440,4 +672,5 @@ def degrade_depth(depth: torch.Tensor, generator: torch.Generator | None, cfg: D
     return x.clamp_(0.0, 1.0)
 
 
-__all__ = ["DepthCamera", "DepthCameraCfg", "DepthDegradeCfg", "block_max", "cast_ray", "degrade_depth", "render_depth"]
+__all__ = ["DepthCamera", "DepthCameraCfg", "DepthDegradeCfg", "block_max", "cast_ray", "cast_ray_hfield",
+           "neighbourhood_range", "degrade_depth", "render_depth"]
