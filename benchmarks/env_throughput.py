@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
-from taga.tasks import get_task  # noqa: E402
+from taga.tasks import apply_overrides, get_task  # noqa: E402
 
 
 class StateRecorder:
@@ -129,9 +129,11 @@ def measure(env, windows, steps, with_threadpool):
     }
 
 
-def warm_env(task_name: str, num_envs: int) -> G1TagaEnv:
+def warm_env(task_name: str, num_envs: int, **env_overrides) -> G1TagaEnv:
     """The task's env after 10 zero-action steps (compiled kernels, settled contacts)."""
-    env = G1TagaEnv(get_task(task_name).env, num_envs=num_envs)
+    cfg = get_task(task_name).env
+    apply_overrides(cfg, env_overrides)
+    env = G1TagaEnv(cfg, num_envs=num_envs)
     for _ in range(10):
         env.step(torch.zeros(num_envs, env.num_actions))
     return env
@@ -154,7 +156,13 @@ def main() -> None:
           f"(time inside batch.step: {r['inside']:.3f} of the full step)")
     del env
 
-    env = warm_env("g1_taga", args.num_envs)  # terrain grid, scan + depth at 30 Hz
+    env = warm_env("g1_taga", args.num_envs, observations__depth_sees_hfield=False)  # depth on the ideal cells
+    r = measure(env, args.windows, args.steps, with_threadpool=False)
+    print(f"full env, depth on the cells  {r['full']:9.0f} env-steps/s   full/physics = {r['ratio']:.3f}   "
+          f"(observations.depth_sees_hfield=False)")
+    del env
+
+    env = warm_env("g1_taga", args.num_envs)  # terrain grid, scan + depth at 30 Hz against the hfield
     r = measure(env, args.windows, args.steps, with_threadpool=False)
     print(f"physics-only on the grid      {r['physics']:9.0f} env-steps/s")
     print(f"full env, scan + depth 30 Hz  {r['full']:9.0f} env-steps/s   full/physics = {r['ratio']:.3f}   "

@@ -36,6 +36,10 @@ class ObservationCfg:
     """Produce the depth group (the HSOnly variant turns it off to save the ray-march)."""
     depth_rate_hz: float = 30.0
     """Depth refresh rate; between refreshes the last image is held (policy at 50 Hz)."""
+    depth_sees_hfield: bool = True
+    """Cast depth rays against the MuJoCo hfield the robot collides with (100 % of pixels within 2 cm of
+    mj_multiRay on the grid), or, if False, against the ideal heightmap cells with vertical walls: ~2x cheaper
+    per frame but only 97.7 % of pixels within 2 cm, since the hfield's walls are 2.5 cm ramps (docs/sensors.md)."""
     noise: bool = False
     """Add the stage-2 uniform observation noise below."""
     noise_ang_vel: float = 0.2

@@ -85,7 +85,7 @@ class G1TagaEnv(VecEnv):
         if self._flat_gate_idx.numel() == 0:
             raise ValueError(f"flat_gate_radius {cfg.observations.flat_gate_radius} m covers no height-scan point")
         # the camera sees the surface the robot collides with: the scene's hfield, not the ideal cell walls
-        cam_cfg = DepthCameraCfg(surface_samples_per_cell=HFIELD_SAMPLES_PER_CELL)
+        cam_cfg = DepthCameraCfg(surface_samples_per_cell=HFIELD_SAMPLES_PER_CELL if cfg.observations.depth_sees_hfield else 0)
         self.depth_cam = DepthCamera(cam_cfg, self.terrain.heightmap) if cfg.observations.depth else None
         self.depth_degrade = DepthDegradeCfg()
         self.depth_period = 1.0 / cfg.observations.depth_rate_hz
@@ -456,7 +456,10 @@ class G1TagaEnv(VecEnv):
         self.last_air_time[ids] = 0.0
         self.last_contact_time[ids] = 0.0
         self.last_contact[ids] = False
-        self.depth_clock[ids] = 0.0
+        # A reset renders a fresh frame, then the camera runs at a random phase of its frame period (cameras are
+        # not synchronised to the episode): every step then renders ~60 % of the envs, which the worker thread
+        # overlaps with the reward pass, rather than all envs on 3 steps of 5 and none on the other 2.
+        self.depth_clock[ids] = (torch.rand(n, generator=self.rng) * self.depth_period).to(dev)
         xpos = self._t(self.np_xpos[np_ids])
         self.last_body_pos[ids] = xpos
         self.last_body_vel[ids] = 0.0

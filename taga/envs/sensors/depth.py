@@ -106,7 +106,7 @@ def block_max(heights: np.ndarray, block_cells: int) -> np.ndarray:
     return np.ascontiguousarray(padded.reshape(padded.shape[0] // b, b, padded.shape[1] // b, b).max(axis=(1, 3)))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _clampi(i, n):
     if i < 0:
         return 0
@@ -115,7 +115,7 @@ def _clampi(i, n):
     return i
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _dda_setup(g0, u, inv_u, i, size):
     """Next boundary parameter, parameter step and index step of an axis-aligned grid of ``size`` cells."""
     if u > 0.0:
@@ -125,7 +125,7 @@ def _dda_setup(g0, u, inv_u, i, size):
     return np.inf, np.inf, 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
     """First t in [0, tmax] where p + t d meets the 2.5-D terrain, or -1.0 if none.
 
@@ -197,20 +197,20 @@ def cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tma
     return -1.0
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _sample_cell(i, inv_k, n):
     """Cell of hfield sample i along an axis of n cells: floor(i / k) clamped, without an integer division
     ((i + 0.5) / k is never within 0.5 / k of an integer, so float rounding cannot change the floor)."""
     return _clampi(int(np.floor((i + 0.5) * inv_k)), n)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _seg_hit(ta, tb, fa, fb):
     """Root of a function linear on [ta, tb] with values fa > 0 and fb <= 0."""
     return ta + (tb - ta) * fa / (fa - fb)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _square_hit(heights, inv_k, i, j, gx0, gy0, ux, uy, pz, dz, ta, tb):
     """First t in [ta, tb] where the ray meets the two triangles of hfield sample square (i, j), or -1.
 
@@ -270,15 +270,14 @@ def _square_hit(heights, inv_k, i, j, gx0, gy0, ux, uy, pz, dz, ta, tb):
     return -1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
     """First t in [0, tmax] where p + t d meets the hfield of ``heights`` with k samples per cell, or -1.0.
 
-    Walks cells like ``cast_ray``, with the hfield bounded per cell: over a cell's area the surface lies
-    within the min ``lo3`` and max ``hi3`` of the 3 x 3 cells around it (its samples mix only those), and
-    is the flat cell top where the two agree. A cell the ray may touch whose neighbourhood is not flat
-    (within c / (2k) of a wall) is resolved exactly, sample square by sample square (``_square_hit``).
-    ``bmax`` is ``block_max(hi3, bs)``.
+    Walks cells like ``cast_ray``, with the hfield bounded per cell by ``hi3`` / ``lo3`` from
+    ``neighbourhood_range``: the flat cell top where the two agree; elsewhere (within c / (2k) of a wall) a
+    cell the ray dips into below ``hi3`` is resolved exactly, sample square by sample square
+    (``_square_hit``). ``bmax`` is ``block_max(hi3, bs)``.
     """
     nx, ny = heights.shape
     nbx, nby = bmax.shape
@@ -372,14 +371,23 @@ def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py,
 
 
 def neighbourhood_range(heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(max, min) of each cell's 3 x 3 neighbourhood (edge cells repeat the border), float32 C arrays."""
+    """(upper, lower) bounds of the hfield over each cell's area, float32 C arrays; equal where it is flat.
+
+    A cell's area holds only the parts of sample squares nearest to its own samples (the cell boundary
+    halves every square that straddles it), where the barycentric weight of the cell's own samples is at
+    least 1/2; so the surface there lies within (h + min) / 2 and (h + max) / 2 of the cell's height h and
+    the 3 x 3 neighbourhood's min and max (edge cells repeat the border).
+    """
     p = np.pad(heights, 1, mode="edge")
     nx, ny = heights.shape
-    views = [p[i:i + nx, j:j + ny] for i in range(3) for j in range(3)]
-    return np.ascontiguousarray(np.max(views, axis=0)), np.ascontiguousarray(np.min(views, axis=0))
+    views = np.stack([p[i:i + nx, j:j + ny] for i in range(3) for j in range(3)])
+    h = heights.astype(np.float32)
+    hi = np.where(views.max(0) == views.min(0), h, 0.5 * (h + views.max(0)))
+    lo = np.where(views.max(0) == views.min(0), h, 0.5 * (h + views.min(0)))
+    return np.ascontiguousarray(hi, np.float32), np.ascontiguousarray(lo, np.float32)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
     """Max block height over the xy bounding box of the triangle (a, b, c) (clamped to the block map).
 
@@ -399,7 +407,7 @@ def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
     return top
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)
 def _render_kernel(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
     """k = 0: cast against the cells; k >= 1: against the hfield (hi3, lo3 from ``neighbourhood_range``)."""
     nb, nh, nw = out.shape
