@@ -391,6 +391,23 @@ def test_depth_hfield_cast_is_exact_for_any_sampling(k):
     assert close / n >= 0.999, f"k={k}: {close / n:.4f} of {n} pixels within 1 mm"
 
 
+@pytest.mark.parametrize("k", [0, 2])
+def test_depth_serial_kernel_matches_parallel(terrain, k):
+    """Small batches render on the calling thread: bit-identical to the multi-threaded kernel."""
+    from taga.envs.sensors import depth as depth_mod
+
+    hm, *_ = terrain
+    cam = DepthCamera(DepthCameraCfg(surface_samples_per_cell=k), hm)
+    rng = np.random.default_rng(11)
+    b = depth_mod.PARALLEL_MIN_ENVS + 3
+    pos = np.stack([rng.uniform(-1.0, 4.0, b), rng.uniform(-2.0, 3.0, b), rng.uniform(0.9, 1.5, b)], -1)
+    rot = np.stack([look_at(rng.uniform(-np.pi, np.pi), rng.uniform(0.4, 1.0)) for _ in range(b)])
+    together = cam.render(pos, rot, metric=True)
+    one_by_one = np.concatenate([cam.render(pos[i:i + 1], rot[i:i + 1], metric=True) for i in range(b)])
+    np.testing.assert_array_equal(together, one_by_one)
+    assert np.isfinite(together).mean() > 0.5
+
+
 def test_depth_out_buffer_views_and_errors():
     hm = Heightmap(np.zeros((50, 50), np.float32), 0.05, (-1.25, -1.25))
     cam = DepthCamera(DepthCameraCfg(), hm)

@@ -124,7 +124,11 @@ class G1TagaEnv(VecEnv):
         self.depth_clock = torch.zeros(B, device=dev)
         self.spawn_pos = z(B, 3)
         self.tile_origin_height = z(B)
-        self.episode_sums = {k: z(B) for k in self.active_terms}
+        self._term_scale = torch.tensor([self.weights[k] * self.dt for k in self.active_terms], device=dev)
+        """(T,) weight x dt of each active reward term, in active_terms order."""
+        self._episode_sums = z(len(self.active_terms), B)
+        self.episode_sums = {k: self._episode_sums[i] for i, k in enumerate(self.active_terms)}
+        """Per-term reward summed over the running episode (views of one (T, B) tensor)."""
         self._standing = torch.zeros(B, dtype=torch.bool, device=dev)
         self._fresh = torch.zeros(B, dtype=torch.bool, device=dev)
         self.levels = torch.zeros(B, dtype=torch.long, device=dev)
@@ -311,11 +315,10 @@ class G1TagaEnv(VecEnv):
         s = self._build_state()
         self._update_commands(s)
 
-        rew = torch.zeros(self.num_envs, device=self.device)
-        for k in self.active_terms:
-            term = REWARD_TABLE[k].func(s, self.cfg.rewards) * (self.weights[k] * self.dt)
-            self.episode_sums[k] += term
-            rew += term
+        terms_rew = torch.stack([REWARD_TABLE[k].func(s, self.cfg.rewards) for k in self.active_terms])
+        terms_rew *= self._term_scale[:, None]
+        self._episode_sums += terms_rew
+        rew = terms_rew.sum(dim=0)
         terms = {k: f(s, self.cfg.terminations) for k, f in TERMINATION_TABLE.items()}
         time_outs = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         failed = unstable.clone()
@@ -339,7 +342,8 @@ class G1TagaEnv(VecEnv):
             self._reset_envs(reset_ids)
             self._state = self._build_state(advance=False)
         self._compute_sensors(reset_ids)
-        self._obs = self._compute_obs()
+        # without resets the state did not change since terminal_amp was computed: reuse it
+        self._obs = self._compute_obs(amp=terminal_amp if reset_ids.numel() == 0 else None)
         return self._obs, rew, dones.float(), extras
 
     # ------------------------------------------------------------------------------ actions
@@ -582,7 +586,7 @@ class G1TagaEnv(VecEnv):
         s = self._state
         return amp_descriptor(s.root_height_terrain, self._pelvis_quat, self._pelvis_lin_vel_w, self._pelvis_ang_vel_w, s.q, s.dq, self.q0)
 
-    def _compute_obs(self) -> TensorDict:
+    def _compute_obs(self, amp: torch.Tensor | None = None) -> TensorDict:
         frame = self._frame()
         hist = torch.roll(self.proprio_hist, -1, dims=1)
         hist[:, -1] = frame
@@ -602,7 +606,8 @@ class G1TagaEnv(VecEnv):
             [quat_rotate_inverse(self._pelvis_quat, self._pelvis_lin_vel_w), s.root_height_terrain.unsqueeze(-1), s.foot_contact.float()],
             dim=-1,
         )
-        obs = {"proprio": hist.reshape(self.num_envs, -1), "height_scan": scan, "privileged": priv, "amp": self._amp_obs()}
+        obs = {"proprio": hist.reshape(self.num_envs, -1), "height_scan": scan, "privileged": priv,
+               "amp": self._amp_obs() if amp is None else amp}
         if self.depth_cam is not None:
             obs["depth"] = self.depth_buf
         return TensorDict(obs, batch_size=[self.num_envs], device=self.device)
@@ -611,9 +616,10 @@ class G1TagaEnv(VecEnv):
 
     def _log_episodes(self, ids, terms, unstable, log) -> None:
         ep_s = self.episode_length_buf[ids].float().clamp(min=1) * self.dt
-        for k in self.active_terms:
-            log[f"Episode_Reward/{k}"] = (self.episode_sums[k][ids] / ep_s).mean()
-            self.episode_sums[k][ids] = 0.0
+        means = (self._episode_sums[:, ids] / ep_s).mean(dim=1)
+        self._episode_sums[:, ids] = 0.0
+        for i, k in enumerate(self.active_terms):
+            log[f"Episode_Reward/{k}"] = means[i]
         for k, v in terms.items():
             log[f"Episode_Termination/{k}"] = v[ids].float().mean()
         log["Episode_Termination/unstable_physics"] = unstable[ids].float().mean()

@@ -407,8 +407,7 @@ def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
     return top
 
 
-@numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)
-def _render_kernel(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+def _render_rows(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
     """k = 0: cast against the cells; k >= 1: against the hfield (hi3, lo3 from ``neighbourhood_range``)."""
     nb, nh, nw = out.shape
     inv_range = 1.0 / (far - near)
@@ -446,6 +445,14 @@ def _render_kernel(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v
                 out[b, r, c] = 1.0
             else:
                 out[b, r, c] = (min(max(t, near), far) - near) * inv_range
+
+
+_render_kernel = numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)(_render_rows)
+"""All rows of all envs on numba's threads."""
+_render_kernel_serial = numba.njit(cache=True, error_model="numpy", nogil=True)(_render_rows)
+"""The same on the calling thread: faster for a few envs (waking the workers costs more than they save)."""
+#: batches smaller than this render on the calling thread (measured: equal at 4 envs, parallel 1.4x at 64)
+PARALLEL_MIN_ENVS = 8
 
 
 class DepthCamera:
@@ -502,9 +509,10 @@ class DepthCamera:
         # strided views of MuJoCo's bound cam_xpos / cam_xmat
         pos = np.ascontiguousarray(pos, np.float64)
         rot = np.ascontiguousarray(rot, np.float64)
-        _render_kernel(hm.heights, self._hi3, self._lo3, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
-                       hm.origin[0], hm.origin[1], int(cfg.surface_samples_per_cell),
-                       pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)
+        kernel = _render_kernel if b >= PARALLEL_MIN_ENVS else _render_kernel_serial
+        kernel(hm.heights, self._hi3, self._lo3, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
+               hm.origin[0], hm.origin[1], int(cfg.surface_samples_per_cell),
+               pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)
         return out
 
 
