@@ -203,3 +203,22 @@ def test_stage2_randomises_dynamics_per_env():
     assert applied.tolist() == [5.0, 4.0, 3.0, 2.0]
     obs, rew, *_ = env.step(torch.zeros(4, 29))
     assert torch.isfinite(rew).all() and torch.isfinite(obs["proprio"]).all()
+
+
+def test_depth_frames_from_the_worker_thread_match_a_direct_render():
+    """Frames rendered on the worker during the step equal a render at the poses the step ends with."""
+    env = make_env("g1_taga", 3, seed=2)
+    assert env.depth_cam.cfg.surface_samples_per_cell == 2  # the camera sees the physics hfield
+    period = env.depth_period
+    assert ((env.depth_clock >= 0) & (env.depth_clock < period)).all() and env.depth_clock.std() > 0
+    for _ in range(3):
+        env.depth_clock[:] = period  # every camera due this step
+        obs, *_ = env.step(torch.zeros(3, 29))
+        direct = env.depth_cam.render(env.np_cam_pos[:, 0], env.np_cam_mat[:, 0].reshape(-1, 3, 3))
+        assert torch.equal(obs["depth"], torch.from_numpy(direct))
+    # no camera due: the frames are held (except for an env that reset, which gets a fresh frame)
+    held = obs["depth"].clone()
+    env.depth_clock[:] = 0.0
+    obs, _, dones, _ = env.step(torch.zeros(3, 29))
+    kept = dones == 0
+    assert kept.any() and torch.equal(obs["depth"][kept], held[kept])
