@@ -25,30 +25,17 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from taga.envs import make_env  # noqa: E402
-from taga.envs.hfield import add_heightmap_hfields  # noqa: E402
+from taga.envs.hfield import add_heightmap_hfields, mj_zdepth, terrain_pixels  # noqa: E402
 from taga.envs.scene import HFIELD_SAMPLES_PER_CELL, HFIELD_TILE_CELLS  # noqa: E402
 from taga.envs.sensors import DepthCamera, DepthCameraCfg  # noqa: E402
 
 
 def agreement(model, data, cfg, extent, pos, rot, metric, tol=0.02):
     """(terrain pixels, of them within ``tol``) of z-depth ``metric`` (B, H*W) vs mj_multiRay."""
-    x_lo, x_hi, y_lo, y_hi = extent
-    n = ok = 0
-    for e in range(len(pos)):
-        dirs = cfg.ray_directions(rot[e]).reshape(-1, 3)
-        norm = np.linalg.norm(dirs, axis=1)
-        dist = np.empty(len(dirs))
-        mujoco.mj_multiRay(model, data, pos[e], (dirs / norm[:, None]).ravel(), None, 1, -1,
-                           np.empty(len(dirs), np.int32), dist, None, len(dirs), 20.0)
-        mj = np.where(dist >= 0, dist / norm, np.inf)  # distance along the unit ray -> z-depth
-        counted = np.zeros(len(dirs), bool)
-        for dep in (mj, metric[e]):
-            hit = pos[e] + np.where(np.isfinite(dep), dep, 0.0)[:, None] * dirs
-            counted |= (dep <= cfg.far) & (hit[:, 0] > x_lo) & (hit[:, 0] < x_hi) & (hit[:, 1] > y_lo) & (hit[:, 1] < y_hi)
-        close = np.abs(np.clip(mj, cfg.near, cfg.far) - np.clip(metric[e], cfg.near, cfg.far)) <= tol
-        n += counted.sum()
-        ok += (counted & close).sum()
-    return n, ok
+    mj = mj_zdepth(model, data, cfg, pos, rot)
+    counted = terrain_pixels(extent, cfg, pos, rot, mj, metric)
+    close = np.abs(np.clip(mj, cfg.near, cfg.far) - np.clip(metric, cfg.near, cfg.far)) <= tol
+    return counted.sum(), (counted & close).sum()
 
 
 def main() -> None:

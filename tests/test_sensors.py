@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from taga.common.layout import DEPTH_SHAPE, SCAN_SHAPE
-from taga.envs.hfield import add_heightmap_hfields, wall_distance_mask
+from taga.envs.hfield import add_heightmap_hfields, hit_points, mj_zdepth, terrain_pixels, wall_distance_mask
 from taga.envs.sensors import (
     DepthCamera,
     DepthCameraCfg,
@@ -305,25 +305,13 @@ def depth_agreement(hm, model, cfg, pos, rot, metric, k):
     compared clipped to [near, far], as the policy sees them."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    x_lo, x_hi, y_lo, y_hi = hm.extent
-    n = np.zeros(4, int)
-    for e in range(len(pos)):
-        dirs = cfg.ray_directions(rot[e]).reshape(-1, 3)
-        norm = np.linalg.norm(dirs, axis=1)
-        dist = np.empty(len(dirs))
-        mujoco.mj_multiRay(model, data, pos[e], (dirs / norm[:, None]).ravel(), None, 1, -1,
-                           np.empty(len(dirs), np.int32), dist, None, len(dirs), 20.0)
-        mj = np.where(dist >= 0, dist / norm, np.inf)  # distance along the unit ray -> z-depth
-        counted = np.zeros(len(dirs), bool)
-        for dep in (mj, metric[e]):
-            hit = pos[e] + np.where(np.isfinite(dep), dep, 0.0)[:, None] * dirs
-            counted |= (dep <= cfg.far) & (hit[:, 0] > x_lo) & (hit[:, 0] < x_hi) & (hit[:, 1] > y_lo) & (hit[:, 1] < y_hi)
-        ok = np.abs(np.clip(mj, cfg.near, cfg.far) - np.clip(metric[e], cfg.near, cfg.far)) <= 0.02
-        hit = pos[e] + np.where(np.isfinite(metric[e]), metric[e], 0.0)[:, None] * dirs
-        top = np.abs(hit[:, 2] - hm.height_at(hit[:, :2])) < 1e-4
-        top &= ~wall_distance_mask(hm.heights, hm.cell_size, hm.origin, hit[:, :2], hm.cell_size / (2 * k) + 1e-6)
-        n += [counted.sum(), (counted & ok).sum(), (counted & top).sum(), (counted & top & ok).sum()]
-    return n
+    mj = mj_zdepth(model, data, cfg, pos, rot)
+    counted = terrain_pixels(hm.extent, cfg, pos, rot, mj, metric)
+    ok = np.abs(np.clip(mj, cfg.near, cfg.far) - np.clip(metric, cfg.near, cfg.far)) <= 0.02
+    hit = hit_points(cfg, pos, rot, metric)
+    top = np.abs(hit[..., 2] - hm.height_at(hit[..., :2])) < 1e-4
+    top &= ~wall_distance_mask(hm.heights, hm.cell_size, hm.origin, hit[..., :2], hm.cell_size / (2 * k) + 1e-6)
+    return np.array([counted.sum(), (counted & ok).sum(), (counted & top).sum(), (counted & top & ok).sum()])
 
 
 def test_depth_matches_mj_multiray(terrain):
@@ -372,21 +360,12 @@ def test_depth_hfield_cast_is_exact_for_any_sampling(k):
     pos[:, 2] = hm.height_at(pos[:, :2]) + rng.uniform(0.8, 1.4, b)
     rot = np.stack([look_at(rng.uniform(-np.pi, np.pi), rng.uniform(0.5, 1.1)) for _ in range(b)])
     metric = DepthCamera(cfg, hm).render(pos, rot, metric=True)[:, 0].reshape(b, -1)
-    x_lo, x_hi, y_lo, y_hi = hm.extent
-    n = close = 0
-    for e in range(b):
-        dirs = cfg.ray_directions(rot[e]).reshape(-1, 3)
-        norm = np.linalg.norm(dirs, axis=1)
-        dist = np.empty(len(dirs))
-        mujoco.mj_multiRay(model, data, pos[e], (dirs / norm[:, None]).ravel(), None, 1, -1,
-                           np.empty(len(dirs), np.int32), dist, None, len(dirs), 20.0)
-        mj = np.where(dist >= 0, dist / norm, np.inf)
-        hit = pos[e] + np.where(np.isfinite(mj), mj, 0.0)[:, None] * dirs
-        inside = (mj <= cfg.far) & (hit[:, 0] > x_lo) & (hit[:, 0] < x_hi) & (hit[:, 1] > y_lo) & (hit[:, 1] < y_hi)
-        err = np.abs(np.clip(mj, 0, cfg.far) - np.clip(metric[e], 0, cfg.far))[inside]
-        n += inside.sum()
-        close += (err <= 1e-3).sum()
-        assert err.max() <= 0.02, f"k={k}: worst pixel off by {err.max():.4f} m"
+    mj = mj_zdepth(model, data, cfg, pos, rot)
+    inside = terrain_pixels(hm.extent, cfg, pos, rot, mj)
+    err = np.abs(np.clip(mj, 0, cfg.far) - np.clip(metric, 0, cfg.far))[inside]
+    n = inside.sum()
+    close = (err <= 1e-3).sum()
+    assert err.max() <= 0.02, f"k={k}: worst pixel off by {err.max():.4f} m"
     assert n > 0.5 * b * 36 * 64
     assert close / n >= 0.999, f"k={k}: {close / n:.4f} of {n} pixels within 1 mm"
 

@@ -94,6 +94,8 @@ class G1TagaEnv(VecEnv):
         # thread in the step, so a core would otherwise idle): see _start_depth / _compute_sensors.
         self._render_pool = ThreadPoolExecutor(1, thread_name_prefix="taga-depth") if self.depth_cam is not None else None
         self._render_job = None
+        self._depth_stage = self.depth_cam.alloc(num_envs) if self.depth_cam is not None else None
+        """Frames rendered this step (the worker's, then the reset envs'), before they go into the depth buffer."""
 
         # ---- buffers
         B = num_envs
@@ -532,13 +534,15 @@ class G1TagaEnv(VecEnv):
         np_ids = ids.numpy()
         pos = np.ascontiguousarray(self.np_cam_pos[np_ids, 0], np.float64)
         rot = np.ascontiguousarray(self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), np.float64)
-        self._render_job = (ids, self._render_pool.submit(self.depth_cam.render, pos, rot))
+        out = self._depth_stage[:len(np_ids)]
+        self._render_job = (ids, self._render_pool.submit(self.depth_cam.render, pos, rot, out))
 
     def _compute_sensors(self, reset_ids: torch.Tensor) -> None:
         """Height scan of every env; depth frames of the envs due (worker thread) and of the reset envs."""
         hm, oc = self.terrain.heightmap, self.cfg.observations
         job, self._render_job = self._render_job, None
-        frames = job[1].result() if job is not None else None  # joined before any other numba kernel runs
+        if job is not None:
+            job[1].result()  # joined before any other numba kernel runs
         yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
         drift = None
         if oc.noise:
@@ -547,20 +551,21 @@ class G1TagaEnv(VecEnv):
         self.scan_buf = self._scan_cpu.to(self.device, copy=True)
         if self.depth_cam is None:
             return
-        fresh = torch.zeros(self.num_envs, dtype=torch.bool)
+        rendered = []
         if job is not None:
-            self._depth_cpu[job[0]] = torch.from_numpy(frames)
-            fresh[job[0]] = True
-        if reset_ids.numel() > 0:
+            rendered.append(job[0])
+            self._depth_cpu[job[0]] = torch.from_numpy(self._depth_stage[:len(job[0])])
+        if reset_ids.numel() > 0:  # after the worker's frames: a reset env's frame is the one at its new pose
             ids = reset_ids.cpu()
             np_ids = ids.numpy()
-            self._depth_cpu[ids] = torch.from_numpy(
-                self.depth_cam.render(self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3)))
-            fresh[ids] = True
-        if not bool(fresh.any()):
+            out = self._depth_stage[:len(np_ids)]
+            self.depth_cam.render(self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), out)
+            self._depth_cpu[ids] = torch.from_numpy(out)
+            rendered.append(ids)
+        if not rendered:
             return
         if self.cfg.domain_rand.enabled:
-            ids = fresh.nonzero(as_tuple=False).flatten()
+            ids = torch.cat(rendered).unique()
             self._depth_cpu[ids] = degrade_depth(self._depth_cpu[ids], self.rng, self.depth_degrade)
         self.depth_buf = self._depth_cpu.to(self.device, copy=True)
 

@@ -160,3 +160,36 @@ def wall_distance_mask(heights: np.ndarray, cell_size: float, origin_xy, xy: np.
             iy = np.clip(np.floor(gy + dy).astype(np.int64), 0, ny - 1)
             near |= heights[ix, iy] != ref
     return near
+
+
+def mj_zdepth(model: mujoco.MjModel, data: mujoco.MjData, cam_cfg, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Reference depth: (B, H*W) z-depth of each pixel ray by ``mj_multiRay`` on ``model`` (inf: no hit).
+
+    ``cam_cfg`` is a ``DepthCameraCfg`` (its pixel rays), ``pos`` (B, 3) and ``rot`` (B, 3, 3) the camera
+    poses as ``DepthCamera.render`` takes them. Every geom of ``model`` counts; build it from the hfields alone.
+    """
+    out = []
+    for e in range(len(pos)):
+        dirs = cam_cfg.ray_directions(rot[e]).reshape(-1, 3)
+        norm = np.linalg.norm(dirs, axis=1)
+        dist = np.empty(len(dirs))
+        mujoco.mj_multiRay(model, data, np.asarray(pos[e], np.float64), (dirs / norm[:, None]).ravel(), None, 1, -1,
+                           np.empty(len(dirs), np.int32), dist, None, len(dirs), 20.0)
+        out.append(np.where(dist >= 0, dist / norm, np.inf))  # distance along the unit ray -> z-depth
+    return np.stack(out)
+
+
+def hit_points(cam_cfg, pos: np.ndarray, rot: np.ndarray, zdepth: np.ndarray) -> np.ndarray:
+    """(B, H*W, 3) world points at z-depth ``zdepth`` (B, H*W) along each pixel ray (the camera centre where inf)."""
+    dirs = np.stack([cam_cfg.ray_directions(r).reshape(-1, 3) for r in rot])
+    return np.asarray(pos, np.float64)[:, None] + np.where(np.isfinite(zdepth), zdepth, 0.0)[..., None] * dirs
+
+
+def terrain_pixels(extent, cam_cfg, pos: np.ndarray, rot: np.ndarray, *zdepths: np.ndarray) -> np.ndarray:
+    """(B, H*W) True where any of the ``zdepths`` hits within ``cam_cfg.far`` inside the map ``extent``."""
+    x_lo, x_hi, y_lo, y_hi = extent
+    counted = np.zeros(zdepths[0].shape, bool)
+    for z in zdepths:
+        p = hit_points(cam_cfg, pos, rot, z)
+        counted |= (z <= cam_cfg.far) & (p[..., 0] > x_lo) & (p[..., 0] < x_hi) & (p[..., 1] > y_lo) & (p[..., 1] < y_hi)
+    return counted

@@ -13,11 +13,12 @@ axis, so the ray parameter t at a hit is the depth as a D435 reports it: the z-d
 axis (not the euclidean range). The policy sees ``(clip(t, near, far) - near) / (far - near)`` in [0, 1];
 rays with no hit within ``t <= far`` read 1.0, surfaces closer than ``near`` read 0.0.
 
-The cast walks the heightmap cells the ray crosses (Amanatides-Woo DDA) and is exact for piecewise-constant
-cells: in each cell the ray's height is linear in t, so it hits the cell's wall if it enters the cell's
-column below its top, or its top if it descends through it before leaving. Empty space is skipped with
-a max-height map of ``block_cells`` x ``block_cells`` blocks: a block whose maximum lies below the ray over
-the block's whole t-interval is crossed in one step. Out-of-map points read the nearest border cell.
+The cast (``cast_ray``) walks the heightmap cells the ray crosses (Amanatides-Woo DDA) and is exact for
+either surface ``DepthCameraCfg.surface_samples_per_cell`` names: the piecewise-constant cells (in each cell
+the ray's height is linear in t, so it hits the cell's wall if it enters the column below its top, or its
+top if it descends through it), or the MuJoCo hfield built from them, solved square by square near walls.
+Empty space is skipped with a max-height map of ``block_cells`` x ``block_cells`` blocks and a bound of the
+terrain under each pixel row. Out-of-map points read the nearest border cell.
 """
 
 from __future__ import annotations
@@ -125,78 +126,6 @@ def _dda_setup(g0, u, inv_u, i, size):
     return np.inf, np.inf, 0
 
 
-@numba.njit(cache=True, error_model="numpy")
-def cast_ray(heights, bmax, bs, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
-    """First t in [0, tmax] where p + t d meets the 2.5-D terrain, or -1.0 if none.
-
-    ``hmax`` is any upper bound of the terrain height along the ray's path for t in [0, tmax] (the global
-    maximum, or the bound of a pixel row's fan from ``_fan_top``); a ray starting above it is first advanced
-    to where it descends to ``hmax``. Then two nested DDAs in cell units: over ``bs`` x ``bs`` blocks
-    (skipped when the ray stays above the block's max over the block's t-interval), and over the cells of a
-    block that may be hit.
-    """
-    nx, ny = heights.shape
-    nbx, nby = bmax.shape
-    t = 0.0
-    if pz > hmax:
-        if dz >= 0.0:
-            return -1.0
-        t = (hmax - pz) / dz  # the ray cannot meet the terrain above its maximum
-        if t >= tmax:
-            return -1.0
-    gx0 = (px - x0) * inv_c
-    gy0 = (py - y0) * inv_c
-    ux = dx * inv_c
-    uy = dy * inv_c
-    inv_ux = 1.0 / ux if ux != 0.0 else np.inf
-    inv_uy = 1.0 / uy if uy != 0.0 else np.inf
-    te = t + _EPS_T
-    bx = int(np.floor((gx0 + ux * te) / bs))
-    by = int(np.floor((gy0 + uy * te) / bs))
-    tbx, dtbx, sbx = _dda_setup(gx0, ux, inv_ux, bx, bs)
-    tby, dtby, sby = _dda_setup(gy0, uy, inv_uy, by, bs)
-    z0 = pz + dz * t
-    while t < tmax:
-        tb = min(tbx, tby, tmax)
-        z1 = pz + dz * tb
-        if min(z0, z1) <= bmax[_clampi(bx, nbx), _clampi(by, nby)]:
-            # walk the cells of this block over [t, tb]
-            te = t + _EPS_T
-            ix = int(np.floor(gx0 + ux * te))
-            iy = int(np.floor(gy0 + uy * te))
-            tx, dtx, sx = _dda_setup(gx0, ux, inv_ux, ix, 1)
-            ty, dty, sy = _dda_setup(gy0, uy, inv_uy, iy, 1)
-            tc = t
-            zc = z0
-            while True:
-                tn = min(tx, ty, tb)
-                zn = pz + dz * tn
-                h = heights[_clampi(ix, nx), _clampi(iy, ny)]
-                if min(zc, zn) <= h:
-                    if zc <= h:
-                        return tc  # entered this cell's column below its top: a wall (or the start point)
-                    return (h - pz) / dz  # descended through the top inside this cell
-                if tn >= tb:
-                    break
-                if tx <= ty:
-                    ix += sx
-                    tx += dtx
-                else:
-                    iy += sy
-                    ty += dty
-                tc = tn
-                zc = zn
-        t = tb
-        z0 = z1
-        if tbx <= tby:
-            bx += sbx
-            tbx += dtbx
-        else:
-            by += sby
-            tby += dtby
-    return -1.0
-
-
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _sample_cell(i, inv_k, n):
     """Cell of hfield sample i along an axis of n cells: floor(i / k) clamped, without an integer division
@@ -271,13 +200,47 @@ def _square_hit(heights, inv_k, i, j, gx0, gy0, ux, uy, pz, dz, ta, tb):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
-    """First t in [0, tmax] where p + t d meets the hfield of ``heights`` with k samples per cell, or -1.0.
+def _squares_hit(heights, inv_k, sx0, sy0, vx, vy, inv_vx, inv_vy, pz, dz, tc, tn):
+    """First t in [tc, tn] where the ray meets the hfield, walking the sample squares it crosses, or -1.
 
-    Walks cells like ``cast_ray``, with the hfield bounded per cell by ``hi3`` / ``lo3`` from
-    ``neighbourhood_range``: the flat cell top where the two agree; elsewhere (within c / (2k) of a wall) a
-    cell the ray dips into below ``hi3`` is resolved exactly, sample square by sample square
-    (``_square_hit``). ``bmax`` is ``block_max(hi3, bs)``.
+    The ray is at (sx0 + vx t, sy0 + vy t) in sample-square units; ``inv_v*`` are 1 / v* (inf for 0).
+    """
+    te = tc + _EPS_T
+    i = int(np.floor(sx0 + vx * te))
+    j = int(np.floor(sy0 + vy * te))
+    qx, dqx, si = _dda_setup(sx0, vx, inv_vx, i, 1)
+    qy, dqy, sj = _dda_setup(sy0, vy, inv_vy, j, 1)
+    ta = tc
+    while True:
+        tq = min(qx, qy, tn)
+        hit = _square_hit(heights, inv_k, i, j, sx0, sy0, vx, vy, pz, dz, ta, tq)
+        if hit >= 0.0 or tq >= tn:
+            return hit
+        if qx <= qy:
+            i += si
+            qx += dqx
+        else:
+            j += sj
+            qy += dqy
+        ta = tq
+
+
+@numba.njit(cache=True, error_model="numpy")
+def cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
+    """First t in [0, tmax] where p + t d meets the terrain surface, or -1.0 if none.
+
+    The surface is given per cell by an upper and lower bound ``hi``, ``lo`` (NX, NY): where they agree the
+    surface over the cell is that flat height (the ray hits the cell's column wall if it enters it below,
+    its top if it descends through it); where they differ it is the hfield of ``heights`` with ``k`` samples
+    per cell, solved exactly sample square by sample square once the ray dips below ``hi``. With
+    ``hi = lo = heights`` this is the exact cast against the piecewise-constant cells (``k`` unused); with
+    the bounds of ``neighbourhood_range`` it is the hfield everywhere.
+
+    ``hmax`` is any upper bound of the surface along the ray for t in [0, tmax] (the map's maximum, or the
+    bound of a pixel row's fan from ``_fan_top``); a ray starting above it is first advanced to where it
+    descends to it. Then two nested DDAs in cell units: over ``bs`` x ``bs`` blocks of ``bmax`` =
+    ``block_max(hi, bs)`` (skipped when the ray stays above the block's max over its t-interval), and over
+    the cells of a block that may be hit.
     """
     nx, ny = heights.shape
     nbx, nby = bmax.shape
@@ -285,7 +248,7 @@ def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py,
     if pz > hmax:
         if dz >= 0.0:
             return -1.0
-        t = (hmax - pz) / dz
+        t = (hmax - pz) / dz  # the ray cannot meet the terrain above its maximum
         if t >= tmax:
             return -1.0
     gx0 = (px - x0) * inv_c
@@ -294,11 +257,6 @@ def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py,
     uy = dy * inv_c
     inv_ux = 1.0 / ux if ux != 0.0 else np.inf
     inv_uy = 1.0 / uy if uy != 0.0 else np.inf
-    # the same ray in sample-square units (sample s of the map sits at cell coordinate (s + 0.5) / k)
-    sx0 = gx0 * k - 0.5
-    sy0 = gy0 * k - 0.5
-    vx = ux * k
-    vy = uy * k
     inv_k = 1.0 / k
     te = t + _EPS_T
     bx = int(np.floor((gx0 + ux * te) / bs))
@@ -310,6 +268,7 @@ def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py,
         tb = min(tbx, tby, tmax)
         z1 = pz + dz * tb
         if min(z0, z1) <= bmax[_clampi(bx, nbx), _clampi(by, nby)]:
+            # walk the cells of this block over [t, tb]
             te = t + _EPS_T
             ix = int(np.floor(gx0 + ux * te))
             iy = int(np.floor(gy0 + uy * te))
@@ -322,33 +281,18 @@ def cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, hmax, px, py,
                 zn = pz + dz * tn
                 cx = _clampi(ix, nx)
                 cy = _clampi(iy, ny)
-                if min(zc, zn) <= hi3[cx, cy]:
-                    h = lo3[cx, cy]
-                    if h == hi3[cx, cy]:  # flat neighbourhood: the hfield is the cell top here
+                if min(zc, zn) <= hi[cx, cy]:
+                    h = lo[cx, cy]
+                    if h == hi[cx, cy]:  # flat here
                         if zc <= h:
-                            return tc
-                        return (h - pz) / dz
-                    # near a wall: the sample squares the ray crosses over [tc, tn]
-                    te = tc + _EPS_T
-                    i = int(np.floor(sx0 + vx * te))
-                    j = int(np.floor(sy0 + vy * te))
-                    qx, dqx, si = _dda_setup(sx0, vx, inv_ux * inv_k, i, 1)
-                    qy, dqy, sj = _dda_setup(sy0, vy, inv_uy * inv_k, j, 1)
-                    ta = tc
-                    while True:
-                        tq = min(qx, qy, tn)
-                        hit = _square_hit(heights, inv_k, i, j, sx0, sy0, vx, vy, pz, dz, ta, tq)
-                        if hit >= 0.0:
-                            return hit
-                        if tq >= tn:
-                            break
-                        if qx <= qy:
-                            i += si
-                            qx += dqx
-                        else:
-                            j += sj
-                            qy += dqy
-                        ta = tq
+                            return tc  # entered the column below its top: a wall (or the start point)
+                        return (h - pz) / dz  # descended through the top inside this cell
+                    # within c / (2k) of a wall: the sample squares (sample s sits at cell coordinate
+                    # (s + 0.5) / k) the ray crosses over [tc, tn]
+                    hit = _squares_hit(heights, inv_k, gx0 * k - 0.5, gy0 * k - 0.5, ux * k, uy * k,
+                                       inv_ux * inv_k, inv_uy * inv_k, pz, dz, tc, tn)
+                    if hit >= 0.0:
+                        return hit
                 if tn >= tb:
                     break
                 if tx <= ty:
@@ -381,9 +325,10 @@ def neighbourhood_range(heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = np.pad(heights, 1, mode="edge")
     nx, ny = heights.shape
     views = np.stack([p[i:i + nx, j:j + ny] for i in range(3) for j in range(3)])
-    h = heights.astype(np.float32)
-    hi = np.where(views.max(0) == views.min(0), h, 0.5 * (h + views.max(0)))
-    lo = np.where(views.max(0) == views.min(0), h, 0.5 * (h + views.min(0)))
+    vmax, vmin = views.max(0), views.min(0)
+    flat = vmax == vmin
+    hi = np.where(flat, heights, 0.5 * (heights + vmax))
+    lo = np.where(flat, heights, 0.5 * (heights + vmin))
     return np.ascontiguousarray(hi, np.float32), np.ascontiguousarray(lo, np.float32)
 
 
@@ -407,8 +352,8 @@ def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
     return top
 
 
-def _render_rows(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
-    """k = 0: cast against the cells; k >= 1: against the hfield (hi3, lo3 from ``neighbourhood_range``)."""
+def _render_rows(heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+    """Every pixel of every env: one ``cast_ray`` per pixel (arguments as there)."""
     nb, nh, nw = out.shape
     inv_range = 1.0 / (far - near)
     inv_bc = inv_c / bs
@@ -433,12 +378,8 @@ def _render_rows(heights, hi3, lo3, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, 
                        px + far * (ub * rx + bxw), py + far * (ub * ry + byw))
         for c in range(nw):
             uc = u[c]
-            if k == 0:
-                t = cast_ray(heights, bmax, bs, inv_c, x0, y0, top, px, py, pz,
-                             uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
-            else:
-                t = cast_ray_hfield(heights, hi3, lo3, bmax, bs, k, inv_c, x0, y0, top, px, py, pz,
-                                    uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
+            t = cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, top, px, py, pz,
+                         uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
             if metric:
                 out[b, r, c] = t if t >= 0.0 else np.inf
             elif t < 0.0:
@@ -475,12 +416,11 @@ class DepthCamera:
     def set_heightmap(self, heightmap: Heightmap) -> None:
         """Use a new terrain (rebuilds the block max-height map)."""
         self.heightmap = heightmap
-        if self.cfg.surface_samples_per_cell == 0:
-            self._hi3 = self._lo3 = np.zeros((1, 1), np.float32)  # unused by the cell cast
-            self._bmax = block_max(heightmap.heights, self.cfg.block_cells)
+        if self.cfg.surface_samples_per_cell == 0:  # the cells themselves: flat everywhere
+            self._hi = self._lo = heightmap.heights
         else:
-            self._hi3, self._lo3 = neighbourhood_range(heightmap.heights)
-            self._bmax = block_max(self._hi3, self.cfg.block_cells)
+            self._hi, self._lo = neighbourhood_range(heightmap.heights)
+        self._bmax = block_max(self._hi, self.cfg.block_cells)
 
     def alloc(self, num_envs: int) -> np.ndarray:
         """A (B, 1, H, W) float32 output buffer."""
@@ -510,8 +450,8 @@ class DepthCamera:
         pos = np.ascontiguousarray(pos, np.float64)
         rot = np.ascontiguousarray(rot, np.float64)
         kernel = _render_kernel if b >= PARALLEL_MIN_ENVS else _render_kernel_serial
-        kernel(hm.heights, self._hi3, self._lo3, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
-               hm.origin[0], hm.origin[1], int(cfg.surface_samples_per_cell),
+        kernel(hm.heights, self._hi, self._lo, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
+               hm.origin[0], hm.origin[1], max(int(cfg.surface_samples_per_cell), 1),  # k unused for cells
                pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)
         return out
 
@@ -688,5 +628,4 @@ def degrade_depth(depth: torch.Tensor, generator: torch.Generator | None, cfg: D
     return x.clamp_(0.0, 1.0)
 
 
-__all__ = ["DepthCamera", "DepthCameraCfg", "DepthDegradeCfg", "block_max", "cast_ray", "cast_ray_hfield",
-           "neighbourhood_range", "degrade_depth", "render_depth"]
+__all__ = ["DepthCamera", "DepthCameraCfg", "DepthDegradeCfg", "block_max", "cast_ray", "neighbourhood_range", "degrade_depth", "render_depth"]
