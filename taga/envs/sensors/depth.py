@@ -233,8 +233,9 @@ def cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, 
     surface over the cell is that flat height (the ray hits the cell's column wall if it enters it below,
     its top if it descends through it); where they differ it is the hfield of ``heights`` with ``k`` samples
     per cell, solved exactly sample square by sample square once the ray dips below ``hi``. With
-    ``hi = lo = heights`` this is the exact cast against the piecewise-constant cells (``k`` unused); with
-    the bounds of ``neighbourhood_range`` it is the hfield everywhere.
+    ``hi = heights`` and ``lo = None`` this is the exact cast against the piecewise-constant cells (``k``
+    unused; numba compiles that case without the hfield path); with the bounds of ``neighbourhood_range``
+    it is the hfield everywhere.
 
     ``hmax`` is any upper bound of the surface along the ray for t in [0, tmax] (the map's maximum, or the
     bound of a pixel row's fan from ``_fan_top``); a ray starting above it is first advanced to where it
@@ -281,9 +282,9 @@ def cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, 
                 zn = pz + dz * tn
                 cx = _clampi(ix, nx)
                 cy = _clampi(iy, ny)
-                if min(zc, zn) <= hi[cx, cy]:
-                    h = lo[cx, cy]
-                    if h == hi[cx, cy]:  # flat here
+                h = hi[cx, cy]
+                if min(zc, zn) <= h:
+                    if lo is None or lo[cx, cy] == h:  # flat here (numba drops the test when lo is None)
                         if zc <= h:
                             return tc  # entered the column below its top: a wall (or the start point)
                         return (h - pz) / dz  # descended through the top inside this cell
@@ -417,7 +418,7 @@ class DepthCamera:
         """Use a new terrain (rebuilds the block max-height map)."""
         self.heightmap = heightmap
         if self.cfg.surface_samples_per_cell == 0:  # the cells themselves: flat everywhere
-            self._hi = self._lo = heightmap.heights
+            self._hi, self._lo = heightmap.heights, None
         else:
             self._hi, self._lo = neighbourhood_range(heightmap.heights)
         self._bmax = block_max(self._hi, self.cfg.block_cells)
