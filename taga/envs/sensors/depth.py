@@ -353,46 +353,56 @@ def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
     return top
 
 
-def _render_rows(heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
-    """Every pixel of every env: one ``cast_ray`` per pixel (arguments as there)."""
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+    """Pixel row ``row`` (env-major) of the (B, H, W) output: one ``cast_ray`` per pixel (arguments as there)."""
     nb, nh, nw = out.shape
+    b = row // nh
+    r = row % nh
+    px = np.float64(pos[b, 0])
+    py = np.float64(pos[b, 1])
+    pz = np.float64(pos[b, 2])
+    vr = v[r]
+    # d = u * right - v * up - back; right/up/back are the columns of rot
+    bxw = -vr * rot[b, 0, 1] - rot[b, 0, 2]
+    byw = -vr * rot[b, 1, 1] - rot[b, 1, 2]
+    bzw = -vr * rot[b, 2, 1] - rot[b, 2, 2]
+    rx = np.float64(rot[b, 0, 0])
+    ry = np.float64(rot[b, 1, 0])
+    rz = np.float64(rot[b, 2, 0])
+    ua = u[0]
+    ub = u[nw - 1]
+    top = _fan_top(bmax, inv_c / bs, x0, y0, px, py,
+                   px + far * (ua * rx + bxw), py + far * (ua * ry + byw),
+                   px + far * (ub * rx + bxw), py + far * (ub * ry + byw))
     inv_range = 1.0 / (far - near)
-    inv_bc = inv_c / bs
-    for row in numba.prange(nb * nh):
-        b = row // nh
-        r = row % nh
-        px = np.float64(pos[b, 0])
-        py = np.float64(pos[b, 1])
-        pz = np.float64(pos[b, 2])
-        vr = v[r]
-        # d = u * right - v * up - back; right/up/back are the columns of rot
-        bxw = -vr * rot[b, 0, 1] - rot[b, 0, 2]
-        byw = -vr * rot[b, 1, 1] - rot[b, 1, 2]
-        bzw = -vr * rot[b, 2, 1] - rot[b, 2, 2]
-        rx = np.float64(rot[b, 0, 0])
-        ry = np.float64(rot[b, 1, 0])
-        rz = np.float64(rot[b, 2, 0])
-        ua = u[0]
-        ub = u[nw - 1]
-        top = _fan_top(bmax, inv_bc, x0, y0, px, py,
-                       px + far * (ua * rx + bxw), py + far * (ua * ry + byw),
-                       px + far * (ub * rx + bxw), py + far * (ub * ry + byw))
-        for c in range(nw):
-            uc = u[c]
-            t = cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, top, px, py, pz,
-                         uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
-            if metric:
-                out[b, r, c] = t if t >= 0.0 else np.inf
-            elif t < 0.0:
-                out[b, r, c] = 1.0
-            else:
-                out[b, r, c] = (min(max(t, near), far) - near) * inv_range
+    for c in range(nw):
+        uc = u[c]
+        t = cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, top, px, py, pz,
+                     uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
+        if metric:
+            out[b, r, c] = t if t >= 0.0 else np.inf
+        elif t < 0.0:
+            out[b, r, c] = 1.0
+        else:
+            out[b, r, c] = (min(max(t, near), far) - near) * inv_range
 
 
-_render_kernel = numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)(_render_rows)
-"""All rows of all envs on numba's threads."""
-_render_kernel_serial = numba.njit(cache=True, error_model="numpy", nogil=True)(_render_rows)
-"""The same on the calling thread: faster for a few envs (waking the workers costs more than they save)."""
+@numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)
+def _render_kernel(heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+    """All rows of all envs on numba's threads."""
+    for row in numba.prange(out.shape[0] * out.shape[1]):
+        _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _render_kernel_serial(heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+    """The same on the calling thread: faster for a few envs (waking numba's workers costs more than they
+    save), and safe to run from several Python threads at once."""
+    for row in range(out.shape[0] * out.shape[1]):
+        _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
+
+
 #: batches smaller than this render on the calling thread (measured: equal at 4 envs, parallel 1.4x at 64)
 PARALLEL_MIN_ENVS = 8
 
