@@ -17,8 +17,9 @@ The cast (``cast_ray``) walks the heightmap cells the ray crosses (Amanatides-Wo
 either surface ``DepthCameraCfg.surface_samples_per_cell`` names: the piecewise-constant cells (in each cell
 the ray's height is linear in t, so it hits the cell's wall if it enters the column below its top, or its
 top if it descends through it), or the MuJoCo hfield built from them, solved square by square near walls.
-Empty space is skipped with a max-height map of ``block_cells`` x ``block_cells`` blocks and a bound of the
-terrain under each pixel row. Out-of-map points read the nearest border cell.
+Empty space is skipped with a bound of the terrain under each pixel row (the max height of the
+``block_cells`` x ``block_cells`` blocks the row's rays can reach): a ray starts where it descends to it.
+Out-of-map points read the nearest border cell.
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ class DepthCameraCfg:
     far: float = 3.0
     """Depths above this, and rays with no hit, clip to it (normalised 1), metres."""
     block_cells: int = 8
-    """Edge of the max-height blocks used to skip empty space, in cells (a speed knob; results are exact)."""
+    """Edge of the max-height blocks that bound the terrain under each pixel row, in cells (a speed knob;
+    results are exact)."""
     update_hz: float = 30.0
     """Frame rate of the camera; the env renders a new frame when 1/update_hz has passed (paper: 30 Hz)."""
     surface_samples_per_cell: int = 0
@@ -226,25 +228,22 @@ def _squares_hit(heights, inv_k, sx0, sy0, vx, vy, inv_vx, inv_vy, pz, dz, tc, t
 
 
 @numba.njit(cache=True, error_model="numpy")
-def cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
+def cast_ray(heights, bounds, k, inv_c, x0, y0, hmax, px, py, pz, dx, dy, dz, tmax):
     """First t in [0, tmax] where p + t d meets the terrain surface, or -1.0 if none.
 
-    The surface is given per cell by an upper and lower bound ``hi``, ``lo`` (NX, NY): where they agree the
-    surface over the cell is that flat height (the ray hits the cell's column wall if it enters it below,
-    its top if it descends through it); where they differ it is the hfield of ``heights`` with ``k`` samples
-    per cell, solved exactly sample square by sample square once the ray dips below ``hi``. With
-    ``hi = heights`` and ``lo = None`` this is the exact cast against the piecewise-constant cells (``k``
-    unused; numba compiles that case without the hfield path); with the bounds of ``neighbourhood_range``
-    it is the hfield everywhere.
+    ``bounds`` (NX, NY, 2) holds per cell an upper and a lower bound of the surface over the cell (from
+    ``neighbourhood_range``; interleaved, so one cache line serves both reads): where they agree the surface
+    over the cell is that flat height (the ray hits the cell's column wall if it enters it below, its top
+    if it descends through it); where they differ it is the hfield of ``heights`` with ``k`` samples per
+    cell, solved exactly sample square by sample square once the ray dips below the upper bound. With
+    ``bounds = None`` this is the exact cast against the piecewise-constant cells of ``heights`` (``k``
+    unused; numba compiles that case without the hfield path).
 
     ``hmax`` is any upper bound of the surface along the ray for t in [0, tmax] (the map's maximum, or the
     bound of a pixel row's fan from ``_fan_top``); a ray starting above it is first advanced to where it
-    descends to it. Then two nested DDAs in cell units: over ``bs`` x ``bs`` blocks of ``bmax`` =
-    ``block_max(hi, bs)`` (skipped when the ray stays above the block's max over its t-interval), and over
-    the cells of a block that may be hit.
+    descends to it. Then one DDA over the cells the ray crosses, in cell units.
     """
     nx, ny = heights.shape
-    nbx, nby = bmax.shape
     t = 0.0
     if pz > hmax:
         if dz >= 0.0:
@@ -258,65 +257,45 @@ def cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, hmax, px, py, pz, dx, 
     uy = dy * inv_c
     inv_ux = 1.0 / ux if ux != 0.0 else np.inf
     inv_uy = 1.0 / uy if uy != 0.0 else np.inf
-    inv_k = 1.0 / k
     te = t + _EPS_T
-    bx = int(np.floor((gx0 + ux * te) / bs))
-    by = int(np.floor((gy0 + uy * te) / bs))
-    tbx, dtbx, sbx = _dda_setup(gx0, ux, inv_ux, bx, bs)
-    tby, dtby, sby = _dda_setup(gy0, uy, inv_uy, by, bs)
-    z0 = pz + dz * t
-    while t < tmax:
-        tb = min(tbx, tby, tmax)
-        z1 = pz + dz * tb
-        if min(z0, z1) <= bmax[_clampi(bx, nbx), _clampi(by, nby)]:
-            # walk the cells of this block over [t, tb]
-            te = t + _EPS_T
-            ix = int(np.floor(gx0 + ux * te))
-            iy = int(np.floor(gy0 + uy * te))
-            tx, dtx, sx = _dda_setup(gx0, ux, inv_ux, ix, 1)
-            ty, dty, sy = _dda_setup(gy0, uy, inv_uy, iy, 1)
-            tc = t
-            zc = z0
-            while True:
-                tn = min(tx, ty, tb)
-                zn = pz + dz * tn
-                cx = _clampi(ix, nx)
-                cy = _clampi(iy, ny)
-                h = hi[cx, cy]
-                if min(zc, zn) <= h:
-                    if lo is None or lo[cx, cy] == h:  # flat here (numba drops the test when lo is None)
-                        if zc <= h:
-                            return tc  # entered the column below its top: a wall (or the start point)
-                        return (h - pz) / dz  # descended through the top inside this cell
-                    # within c / (2k) of a wall: the sample squares (sample s sits at cell coordinate
-                    # (s + 0.5) / k) the ray crosses over [tc, tn]
-                    hit = _squares_hit(heights, inv_k, gx0 * k - 0.5, gy0 * k - 0.5, ux * k, uy * k,
-                                       inv_ux * inv_k, inv_uy * inv_k, pz, dz, tc, tn)
-                    if hit >= 0.0:
-                        return hit
-                if tn >= tb:
-                    break
-                if tx <= ty:
-                    ix += sx
-                    tx += dtx
-                else:
-                    iy += sy
-                    ty += dty
-                tc = tn
-                zc = zn
-        t = tb
-        z0 = z1
-        if tbx <= tby:
-            bx += sbx
-            tbx += dtbx
+    ix = int(np.floor(gx0 + ux * te))
+    iy = int(np.floor(gy0 + uy * te))
+    tx, dtx, sx = _dda_setup(gx0, ux, inv_ux, ix, 1)
+    ty, dty, sy = _dda_setup(gy0, uy, inv_uy, iy, 1)
+    tc = t
+    zc = pz + dz * t
+    while tc < tmax:
+        tn = min(tx, ty, tmax)
+        zn = pz + dz * tn
+        cx = _clampi(ix, nx)
+        cy = _clampi(iy, ny)
+        h = heights[cx, cy] if bounds is None else bounds[cx, cy, 0]
+        if min(zc, zn) <= h:
+            if bounds is None or bounds[cx, cy, 1] == h:  # flat here (numba drops the test when bounds is None)
+                if zc <= h:
+                    return tc  # entered the column below its top: a wall (or the start point)
+                return (h - pz) / dz  # descended through the top inside this cell
+            # within c / (2k) of a wall: the sample squares (sample s sits at cell coordinate (s + 0.5) / k)
+            # the ray crosses over [tc, tn]
+            inv_k = 1.0 / k
+            hit = _squares_hit(heights, inv_k, gx0 * k - 0.5, gy0 * k - 0.5, ux * k, uy * k,
+                               inv_ux * inv_k, inv_uy * inv_k, pz, dz, tc, tn)
+            if hit >= 0.0:
+                return hit
+        if tx <= ty:
+            ix += sx
+            tx += dtx
         else:
-            by += sby
-            tby += dtby
+            iy += sy
+            ty += dty
+        tc = tn
+        zc = zn
     return -1.0
 
 
-def neighbourhood_range(heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(upper, lower) bounds of the hfield over each cell's area, float32 C arrays; equal where it is flat.
+def neighbourhood_range(heights: np.ndarray) -> np.ndarray:
+    """(NX, NY, 2) float32 C array: [..., 0] upper and [..., 1] lower bound of the hfield over each cell's
+    area; equal where it is flat.
 
     A cell's area holds only the parts of sample squares nearest to its own samples (the cell boundary
     halves every square that straddles it), where the barycentric weight of the cell's own samples is at
@@ -330,7 +309,7 @@ def neighbourhood_range(heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     flat = vmax == vmin
     hi = np.where(flat, heights, 0.5 * (heights + vmax))
     lo = np.where(flat, heights, 0.5 * (heights + vmin))
-    return np.ascontiguousarray(hi, np.float32), np.ascontiguousarray(lo, np.float32)
+    return np.ascontiguousarray(np.stack([hi, lo], axis=-1), np.float32)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -354,7 +333,7 @@ def _fan_top(bmax, inv_bc, x0, y0, ax, ay, bx, by, cx, cy):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+def _render_row(row, heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
     """Pixel row ``row`` (env-major) of the (B, H, W) output: one ``cast_ray`` per pixel (arguments as there)."""
     nb, nh, nw = out.shape
     b = row // nh
@@ -378,7 +357,7 @@ def _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v
     inv_range = 1.0 / (far - near)
     for c in range(nw):
         uc = u[c]
-        t = cast_ray(heights, hi, lo, bmax, bs, k, inv_c, x0, y0, top, px, py, pz,
+        t = cast_ray(heights, bounds, k, inv_c, x0, y0, top, px, py, pz,
                      uc * rx + bxw, uc * ry + byw, uc * rz + bzw, far)
         if metric:
             out[b, r, c] = t if t >= 0.0 else np.inf
@@ -389,18 +368,18 @@ def _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)
-def _render_kernel(heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+def _render_kernel(heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
     """All rows of all envs on numba's threads."""
     for row in numba.prange(out.shape[0] * out.shape[1]):
-        _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
+        _render_row(row, heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def _render_kernel_serial(heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
+def _render_kernel_serial(heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out):
     """The same on the calling thread: faster for a few envs (waking numba's workers costs more than they
     save), and safe to run from several Python threads at once."""
     for row in range(out.shape[0] * out.shape[1]):
-        _render_row(row, heights, hi, lo, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
+        _render_row(row, heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
 
 
 #: batches smaller than this render on the calling thread (measured: equal at 4 envs, parallel 1.4x at 64)
@@ -428,10 +407,11 @@ class DepthCamera:
         """Use a new terrain (rebuilds the block max-height map)."""
         self.heightmap = heightmap
         if self.cfg.surface_samples_per_cell == 0:  # the cells themselves: flat everywhere
-            self._hi, self._lo = heightmap.heights, None
+            self._bounds, top = None, heightmap.heights
         else:
-            self._hi, self._lo = neighbourhood_range(heightmap.heights)
-        self._bmax = block_max(self._hi, self.cfg.block_cells)
+            self._bounds = neighbourhood_range(heightmap.heights)
+            top = self._bounds[..., 0]
+        self._bmax = block_max(top, self.cfg.block_cells)
 
     def alloc(self, num_envs: int) -> np.ndarray:
         """A (B, 1, H, W) float32 output buffer."""
@@ -461,7 +441,7 @@ class DepthCamera:
         pos = np.ascontiguousarray(pos, np.float64)
         rot = np.ascontiguousarray(rot, np.float64)
         kernel = _render_kernel if b >= PARALLEL_MIN_ENVS else _render_kernel_serial
-        kernel(hm.heights, self._hi, self._lo, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
+        kernel(hm.heights, self._bounds, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
                hm.origin[0], hm.origin[1], max(int(cfg.surface_samples_per_cell), 1),  # k unused for cells
                pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)
         return out
