@@ -91,11 +91,14 @@ class G1TagaEnv(VecEnv):
         self.depth_period = 1.0 / cfg.observations.depth_rate_hz
         # Frames due by the camera clock are rendered on a worker thread while the main thread computes the
         # state, rewards, terminations and resets (the numba kernel releases the GIL; torch runs on one
-        # thread in the step, so a core would otherwise idle): see _start_depth / _compute_sensors.
+        # thread in the step, so a core would otherwise idle): see _start_depth / _compute_sensors / _join_depth.
         self._render_pool = ThreadPoolExecutor(1, thread_name_prefix="taga-depth") if self.depth_cam is not None else None
         self._render_job = None
         self._depth_stage = self.depth_cam.alloc(num_envs) if self.depth_cam is not None else None
-        """Frames rendered this step (the worker's, then the reset envs'), before they go into the depth buffer."""
+        """Frames the worker renders this step, before they go into the depth buffer."""
+        self._depth_reset_stage = self.depth_cam.alloc(num_envs) if self.depth_cam is not None else None
+        """Frames of the envs reset this step, rendered on the main thread while the worker runs."""
+        self._reset_frames = None
 
         # ---- buffers
         B = num_envs
@@ -523,7 +526,7 @@ class G1TagaEnv(VecEnv):
         """Start rendering the frames of the ``due`` envs at their current camera poses on the worker thread.
 
         The poses are copied here: resets later in the step rewrite MuJoCo's bound camera arrays. Envs that
-        reset in this step are rendered again at their new pose in ``_compute_sensors``.
+        reset in this step are rendered again at their new pose in ``_compute_sensors``; ``_join_depth`` collects.
         """
         if self._render_job is not None:  # a step that raised left its job behind: never run two kernels at once
             self._render_job[1].result()
@@ -538,30 +541,46 @@ class G1TagaEnv(VecEnv):
         self._render_job = (ids, self._render_pool.submit(self.depth_cam.render, pos, rot, out))
 
     def _compute_sensors(self, reset_ids: torch.Tensor) -> None:
-        """Height scan of every env; depth frames of the envs due (worker thread) and of the reset envs."""
+        """Height scan of every env and depth frames of the reset envs at their new poses, then the worker's.
+
+        The scan and the reset envs' frames run on the main thread with numba's serial kernels while the worker
+        may still render (a serial kernel can run beside the worker's parallel one; two parallel kernels at
+        once would abort numba's workqueue layer); the worker is joined last (``_join_depth``).
+        """
         hm, oc = self.terrain.heightmap, self.cfg.observations
-        job, self._render_job = self._render_job, None
-        if job is not None:
-            job[1].result()  # joined before any other numba kernel runs
+        busy = self._render_job is not None
         yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
         drift = None
         if oc.noise:
             drift = ((torch.rand(self.num_envs, 2, generator=self.rng) * 2 - 1) * oc.scan_drift).numpy()
-        height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets, self._scan_cpu.numpy(), drift=drift)
+        height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets,
+                    self._scan_cpu.numpy(), drift=drift, parallel=False if busy else None)
         self.scan_buf = self._scan_cpu.to(self.device, copy=True)
+        self._reset_frames = None
+        if self.depth_cam is None or reset_ids.numel() == 0:
+            return
+        ids = reset_ids.cpu()
+        np_ids = ids.numpy()
+        out = self._depth_reset_stage[:len(np_ids)]
+        self.depth_cam.render(self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), out,
+                              parallel=False if busy else None)
+        self._reset_frames = (ids, out)
+
+    def _join_depth(self) -> None:
+        """Wait for the worker's frames and write them into the depth buffer, the reset envs' frames over them."""
         if self.depth_cam is None:
             return
+        job, self._render_job = self._render_job, None
         rendered = []
         if job is not None:
+            job[1].result()
             rendered.append(job[0])
             self._depth_cpu[job[0]] = torch.from_numpy(self._depth_stage[:len(job[0])])
-        if reset_ids.numel() > 0:  # after the worker's frames: a reset env's frame is the one at its new pose
-            ids = reset_ids.cpu()
-            np_ids = ids.numpy()
-            out = self._depth_stage[:len(np_ids)]
-            self.depth_cam.render(self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), out)
-            self._depth_cpu[ids] = torch.from_numpy(out)
+        if self._reset_frames is not None:  # after the worker's: a reset env's frame is the one at its new pose
+            ids, frames = self._reset_frames
+            self._depth_cpu[ids] = torch.from_numpy(frames)
             rendered.append(ids)
+            self._reset_frames = None
         if not rendered:
             return
         if self.cfg.domain_rand.enabled:
@@ -613,6 +632,7 @@ class G1TagaEnv(VecEnv):
         )
         obs = {"proprio": hist.reshape(self.num_envs, -1), "height_scan": scan, "privileged": priv,
                "amp": self._amp_obs() if amp is None else amp}
+        self._join_depth()  # the other groups were built while the worker rendered
         if self.depth_cam is not None:
             obs["depth"] = self.depth_buf
         return TensorDict(obs, batch_size=[self.num_envs], device=self.device)

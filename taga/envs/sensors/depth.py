@@ -417,7 +417,8 @@ class DepthCamera:
         """A (B, 1, H, W) float32 output buffer."""
         return np.zeros((num_envs, 1, self.cfg.height, self.cfg.width), np.float32)
 
-    def render(self, pos: np.ndarray, rot: np.ndarray, out: np.ndarray | None = None, metric: bool = False) -> np.ndarray:
+    def render(self, pos: np.ndarray, rot: np.ndarray, out: np.ndarray | None = None, metric: bool = False,
+               parallel: bool | None = None) -> np.ndarray:
         """Fill ``out`` (B, 1, H, W) or (B, H, W) float32 with normalised depth (or metric z-depth, no hit = inf).
 
         Args:
@@ -425,6 +426,9 @@ class DepthCamera:
             rot: (B, 3, 3) world-from-camera rotations (columns: right, up, back), e.g. cam_xmat.reshape(-1, 3, 3).
             out: output buffer, written in place; allocated if None.
             metric: write metric z-depth in metres (unclipped; inf where no hit within ``far``) instead.
+            parallel: use numba's threads (None: when B >= PARALLEL_MIN_ENVS). False renders on the calling
+                thread, which may run beside a parallel render on another thread (numba's workqueue layer runs
+                one parallel kernel at a time).
         """
         cfg = self.cfg
         b = pos.shape[0]
@@ -440,7 +444,9 @@ class DepthCamera:
         # strided views of MuJoCo's bound cam_xpos / cam_xmat
         pos = np.ascontiguousarray(pos, np.float64)
         rot = np.ascontiguousarray(rot, np.float64)
-        kernel = _render_kernel if b >= PARALLEL_MIN_ENVS else _render_kernel_serial
+        if parallel is None:
+            parallel = b >= PARALLEL_MIN_ENVS
+        kernel = _render_kernel if parallel else _render_kernel_serial
         kernel(hm.heights, self._bounds, self._bmax, cfg.block_cells, 1.0 / hm.cell_size,
                hm.origin[0], hm.origin[1], max(int(cfg.surface_samples_per_cell), 1),  # k unused for cells
                pos, rot, self._u, self._v, float(cfg.near), float(cfg.far), bool(metric), img)

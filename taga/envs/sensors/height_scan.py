@@ -112,6 +112,7 @@ def height_scan(
     grid_offsets: np.ndarray,
     out: np.ndarray,
     drift: np.ndarray | None = None,
+    parallel: bool | None = None,
 ) -> np.ndarray:
     """Fill ``out`` (B, 3, M, M) float32 with the height scan of B robots and return it.
 
@@ -125,6 +126,9 @@ def height_scan(
         out: (B, 3, M, M) float32 output, written in place (a numpy view of a torch tensor works).
         drift: optional (B, 2) per-env shift of the sampled points in the yaw frame (stage-2 ray-cast drift
             noise); the reported x, y stay the nominal offsets, only z is read at the shifted points.
+        parallel: use numba's threads (None: when B >= PARALLEL_MIN_ENVS). False keeps the kernel on the
+            calling thread, which may then run beside a parallel numba kernel on another thread (numba's
+            workqueue layer runs one parallel kernel at a time).
     """
     b = out.shape[0]
     m = out.shape[2] if out.ndim == 4 else -1
@@ -136,7 +140,9 @@ def height_scan(
         raise ValueError(f"pos_xyz must be ({b}, 3) and yaw ({b},), got {pos_xyz.shape} and {yaw.shape}")
     if heights.dtype != np.float32 or heights.ndim != 2:
         check_heights(heights)
-    kernel = _height_scan_parallel if b >= PARALLEL_MIN_ENVS else _height_scan_serial
+    if parallel is None:
+        parallel = b >= PARALLEL_MIN_ENVS
+    kernel = _height_scan_parallel if parallel else _height_scan_serial
     if drift is None:
         drift, use_drift = _NO_DRIFT, False
     else:
