@@ -222,3 +222,36 @@ def test_depth_frames_from_the_worker_thread_match_a_direct_render():
     obs, _, dones, _ = env.step(torch.zeros(3, 29))
     kept = dones == 0
     assert kept.any() and torch.equal(obs["depth"][kept], held[kept])
+
+
+def test_reset_by_state_row_equals_batch_reset():
+    """_reset_envs writes the keyframe's integration state row instead of calling batch.reset: the reset envs'
+    derived fields, observation and the trajectory that follows are the same bit for bit."""
+    env = make_env("g1_mlp", 3, seed=4)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(15):  # knock the robots about: contacts, velocities, warm-start all non-trivial
+        env.step(0.5 * torch.randn(3, 29, generator=gen))
+    ids = torch.tensor([0, 2])
+    saved = env.batch.state.copy()
+    rng_state = env.rng.get_state()
+    runs = []
+    for use_batch_reset in (False, True):
+        env.batch.state[:] = saved
+        env.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+        env.rng.set_state(rng_state)
+        if use_batch_reset:  # the reference: MuJoCo's own keyframe reset in place of the row write
+            real_write = env._key_state.copy()
+            env.batch.reset(ids.numpy(), keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
+            env._key_state = env.batch.state[ids.numpy()].copy()  # the row write then rewrites the same values
+        env._reset_envs(ids)
+        if use_batch_reset:
+            env._key_state = real_write
+        s = env._build_state(advance=False, reset_ids=ids)
+        derived = [env.np_xpos[ids.numpy()].copy(), env.np_cam_pos[ids.numpy()].copy(), s.foot_force[ids].clone()]
+        for _ in range(20):
+            env.batch.step(nstep=4, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        runs.append((derived, env.batch.state.copy()))
+    (d_row, end_row), (d_ref, end_ref) = runs
+    assert np.array_equal(d_row[0], d_ref[0]) and np.array_equal(d_row[1], d_ref[1])
+    assert torch.equal(d_row[2], d_ref[2]) and (d_row[2] == 0).all()  # no contact force computed yet
+    assert np.array_equal(end_row, end_ref)

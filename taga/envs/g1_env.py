@@ -59,6 +59,13 @@ class G1TagaEnv(VecEnv):
         self.idx = G1Indices.from_model(self.model)
         self.batch = mujoco.batch.Batch(self.model, num_envs, nthread=cfg.nthread, persistent=True)
         self._bind_arrays()
+        self._key_state = self._keyframe_state(0)
+        """The standing keyframe's integration state row (batch.state layout), written by resets."""
+        acc = [np.arange(a, a + n) for a, n, st in zip(self.model.sensor_adr, self.model.sensor_dim, self.model.sensor_needstage)
+               if st == mujoco.mjtStage.mjSTAGE_ACC]
+        self._acc_sensor_cols = torch.as_tensor(np.concatenate(acc) if acc else np.zeros(0, np.int64), device=self.device)
+        """sensordata columns computed at the acceleration stage: after a reset's forward(VEL) they still hold the
+        pre-reset robot's values (batch.reset would zero them), so _build_state reads them as 0 for reset envs."""
         self.terrain_t = self.terrain.to_torch(self.device)
 
         # ---- constants
@@ -147,7 +154,7 @@ class G1TagaEnv(VecEnv):
         self._assign_tiles(torch.arange(B, device=dev), initial=True)
         self._setup_domain_rand()
         self._reset_envs(torch.arange(B, device=dev))
-        self._state = self._build_state(advance=False)
+        self._state = self._build_state(advance=False, reset_ids=torch.arange(B, device=dev))
         self._compute_sensors(torch.arange(B, device=dev))
         self._obs = self._compute_obs()
         self._build_spaces()
@@ -162,6 +169,16 @@ class G1TagaEnv(VecEnv):
         self.np_force = b.bind("actuator_force")
         self.np_cam_pos, self.np_cam_mat = b.bind("cam_xpos"), b.bind("cam_xmat")
         self.np_time = b.bind("time")
+
+    def _keyframe_state(self, key: int) -> np.ndarray:
+        d = mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(self.model, d, key)
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, d, state, spec)
+        if state.shape != (self.batch.nstate,):
+            raise RuntimeError(f"batch state rows have {self.batch.nstate} values, mjSTATE_INTEGRATION {state.size}")
+        return state
 
     def _sensor_cols(self) -> None:
         s = self.idx.sensor
@@ -195,13 +212,16 @@ class G1TagaEnv(VecEnv):
     def _t(self, a: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(np.asarray(a, dtype=np.float32)).to(self.device)
 
-    def _build_state(self, advance: bool = True) -> MdpState:
+    def _build_state(self, advance: bool = True, reset_ids: torch.Tensor | None = None) -> MdpState:
         """Read the batched arrays once and derive every quantity the MDP terms use.
 
         ``advance`` moves the step-to-step history (gait timers, finite differences) forward; it is
-        False when the state is re-read after resets within the same policy step.
+        False when the state is re-read after resets within the same policy step, ``reset_ids`` the envs
+        reset since physics last ran (their acceleration-stage sensors read 0, see ``_acc_sensor_cols``).
         """
         qpos, qvel, sens = self._t(self.np_qpos), self._t(self.np_qvel), self._t(self.np_sensor)
+        if reset_ids is not None:
+            sens[reset_ids.unsqueeze(1), self._acc_sensor_cols] = 0.0
         xpos, xquat = self._t(self.np_xpos), self._t(self.np_xquat)
         B = self.num_envs
         q, dq = qpos[:, self.qpos_j], qvel[:, self.dof_j]
@@ -345,7 +365,7 @@ class G1TagaEnv(VecEnv):
             self._log_episodes(reset_ids, terms, unstable, extras["log"])
             self._curriculum(reset_ids)
             self._reset_envs(reset_ids)
-            self._state = self._build_state(advance=False)
+            self._state = self._build_state(advance=False, reset_ids=reset_ids)
         self._compute_sensors(reset_ids)
         # without resets the state did not change since terminal_amp was computed: reuse it
         self._obs = self._compute_obs(amp=terminal_amp if reset_ids.numel() == 0 else None)
@@ -449,7 +469,10 @@ class G1TagaEnv(VecEnv):
         noise = (torch.rand(n, 29, generator=self.rng).to(dev) * 2 - 1) * self.cfg.init_joint_noise
         qpos[:, self.qpos_j] = self.q0 + noise
         np_ids = ids.cpu().numpy()
-        self.batch.reset(np_ids, keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        # The keyframe's whole integration state row (time, qpos, qvel, act, warm-start, ctrl, applied forces, ...)
+        # is written directly instead of calling batch.reset: the same trajectories bit for bit (tested), without
+        # a call into the batch's thread pool, which beside the depth worker took 0.3-0.9 ms (a row write: 0.01 ms).
+        self.batch.state[np_ids] = self._key_state
         self.np_qpos[np_ids] = qpos.cpu().double().numpy()
         self.np_qvel[np_ids] = 0.0
         self.np_ctrl[np_ids] = (self.q0 + noise).cpu().double().numpy()
