@@ -201,3 +201,26 @@ def test_terminations():
     s4 = make_state(B=2, out_of_bounds=torch.tensor([True, False]))
     assert T.out_of_terrain(s4, TP).tolist() == [True, False]
     assert set(T.TIME_OUT_TERMS) <= set(T.TERMINATION_TABLE)
+
+
+def test_frame_helpers_match_their_definitions():
+    """The closed forms in taga.common.math equal the quaternion compositions they replace, and known values."""
+    from taga.common.math import (heading_rotate_inverse, projected_gravity, quat_conj, quat_from_yaw, quat_mul,
+                                  quat_rotate, quat_rotate_inverse, yaw_from_quat)
+    gen = torch.Generator().manual_seed(0)
+    q = torch.nn.functional.normalize(torch.randn(256, 4, generator=gen, dtype=torch.float64), dim=-1)
+    v = torch.randn(256, 3, generator=gen, dtype=torch.float64)
+    # inverse rotation undoes the rotation, and equals rotating by the conjugate
+    torch.testing.assert_close(quat_rotate_inverse(q, quat_rotate(q, v)), v)
+    torch.testing.assert_close(quat_rotate_inverse(q, v), quat_rotate(quat_conj(q), v))
+    g = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64).expand(256, 3)
+    torch.testing.assert_close(projected_gravity(q), quat_rotate_inverse(q, g))
+    torch.testing.assert_close(heading_rotate_inverse(q, v), quat_rotate_inverse(quat_from_yaw(yaw_from_quat(q)), v))
+    # rolled 90 deg about x, the body y axis points up: gravity reads -y in the body frame
+    roll = torch.tensor([[math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]], dtype=torch.float64)
+    torch.testing.assert_close(projected_gravity(roll), torch.tensor([[0.0, -1.0, 0.0]], dtype=torch.float64))
+    # heading frame ignores pitch: yaw 90 deg then pitch 30 deg; world +y is the heading frame's +x
+    qy = quat_mul(quat_from_yaw(torch.tensor([math.pi / 2], dtype=torch.float64)),
+                  torch.tensor([[math.cos(math.pi / 12), 0.0, math.sin(math.pi / 12), 0.0]], dtype=torch.float64))
+    torch.testing.assert_close(heading_rotate_inverse(qy, torch.tensor([[0.0, 2.0, 0.5]], dtype=torch.float64)),
+                               torch.tensor([[2.0, 0.0, 0.5]], dtype=torch.float64))

@@ -34,8 +34,14 @@ def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate (..., 3) world vectors v into the frame of (..., 4) unit quaternions q (world -> body)."""
-    return quat_rotate(quat_conj(q), v)
+    """Rotate (..., 3) world vectors v into the frame of (..., 4) unit quaternions q (world -> body).
+
+    quat_rotate by the conjugate (w, -u), with the signs folded into the cross products (no conjugate built).
+    """
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * torch.cross(v, u, dim=-1)
+    return v + w * t + torch.cross(t, u, dim=-1)
 
 
 def yaw_from_quat(q: torch.Tensor) -> torch.Tensor:
@@ -52,10 +58,27 @@ def quat_from_yaw(yaw: torch.Tensor) -> torch.Tensor:
 
 
 def projected_gravity(q: torch.Tensor) -> torch.Tensor:
-    """World gravity direction (0, 0, -1) expressed in the frame of (..., 4) quaternions q."""
-    g = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
-    g[..., 2] = -1.0
-    return quat_rotate_inverse(q, g)
+    """World gravity direction (0, 0, -1) expressed in the frame of (..., 4) unit quaternions q.
+
+    Closed form: minus the third row of q's rotation matrix, i.e. R(q)^T (0, 0, -1).
+    """
+    w, x, y, z = q.unbind(-1)
+    return torch.stack((2.0 * (w * y - x * z), -2.0 * (y * z + w * x), 2.0 * (x * x + y * y) - 1.0), dim=-1)
+
+
+def heading_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate (..., 3) world vectors v into the heading (yaw-only) frame of (..., 4) quaternions q.
+
+    The same as ``quat_rotate_inverse(quat_from_yaw(yaw_from_quat(q)), v)``, with the yaw's cosine and sine
+    read off q directly.
+    """
+    w, x, y, z = q.unbind(-1)
+    s = 2.0 * (w * z + x * y)
+    c = 1.0 - 2.0 * (y * y + z * z)
+    n = torch.sqrt(s * s + c * c).clamp_min(1e-12)
+    c, s = c / n, s / n
+    vx, vy, vz = v.unbind(-1)
+    return torch.stack((c * vx + s * vy, c * vy - s * vx, vz), dim=-1)
 
 
 def wrap_to_pi(a: torch.Tensor) -> torch.Tensor:

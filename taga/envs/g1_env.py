@@ -22,7 +22,7 @@ from tensordict import TensorDict
 
 from taga.common import g1, layout
 from taga.common.amp import AMP_DIM, amp_descriptor
-from taga.common.math import projected_gravity, quat_from_yaw, quat_rotate, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
+from taga.common.math import heading_rotate_inverse, projected_gravity, quat_from_yaw, quat_rotate, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
 from taga.envs.config import EnvCfg
 from taga.envs.mdp.rewards import REWARD_TABLE, reward_weights
 from taga.envs.mdp.state import MdpState
@@ -226,8 +226,7 @@ class G1TagaEnv(VecEnv):
         B = self.num_envs
         q, dq = qpos[:, self.qpos_j], qvel[:, self.dof_j]
         torso_quat = sens[:, self.s_torso_quat]
-        torso_yaw_q = quat_from_yaw(yaw_from_quat(torso_quat))
-        torso_lin_vel = quat_rotate_inverse(torso_yaw_q, sens[:, self.s_torso_linvel])
+        torso_lin_vel = heading_rotate_inverse(torso_quat, sens[:, self.s_torso_linvel])
         pelvis_quat = qpos[:, 3:7]
 
         foot_force = torch.stack([sens[:, s] for s in self.s_foot_force], dim=1)
@@ -245,19 +244,22 @@ class G1TagaEnv(VecEnv):
         site_xpos = self._t(self.np_site_xpos)
         foot_pos = site_xpos[:, self.foot_site_ids]
         foot_quat = xquat[:, self.foot_body_ids]
+        # torso, pelvis and both feet in one call
+        grav = projected_gravity(torch.cat([torso_quat.unsqueeze(1), pelvis_quat.unsqueeze(1), foot_quat], dim=1))
         pelvis_xy = qpos[:, :2]
-        ground = self.terrain_t.height_at(pelvis_xy)
-        # Volume sample points: every body origin and both soles.
+        # Volume sample points: every body origin and both soles; the terrain under them and the pelvis in one lookup.
         pts = torch.cat([xpos[:, 1:], foot_pos], dim=1)
-        pen = self.terrain_t.height_at(pts[..., :2]) - pts[..., 2]
+        under = self.terrain_t.height_at(torch.cat([pts[..., :2], pelvis_xy.unsqueeze(1)], dim=1))
+        pen = under[:, :-1] - pts[..., 2]
+        ground = under[:, -1]
         pts_speed = torch.cat([body_vel[:, 1:], body_vel[:, self.idx.feet]], dim=1).norm(dim=-1)
 
         state = MdpState(
             command=self.commands,
             torso_lin_vel=torso_lin_vel,
             torso_ang_vel=sens[:, self.s_gyro],
-            torso_gravity=projected_gravity(torso_quat),
-            pelvis_gravity=projected_gravity(pelvis_quat),
+            torso_gravity=grav[:, 0],
+            pelvis_gravity=grav[:, 1],
             q=q, dq=dq, ddq=ddq,
             tau=self._t(self.np_force),
             action=self.actions, prev_action=self.prev_actions,
@@ -268,7 +270,7 @@ class G1TagaEnv(VecEnv):
             foot_air_time=self.air_time, foot_contact_time=self.contact_time,
             foot_last_air_time=self.last_air_time, foot_last_contact_time=self.last_contact_time,
             foot_vel=torch.stack([sens[:, s] for s in self.s_foot_vel], dim=1),
-            foot_gravity=projected_gravity(foot_quat),
+            foot_gravity=grav[:, 2:],
             foot_pos=foot_pos,
             hip_pitch_acc=hip_acc,
             flat_gate=self._flat_gate(),
