@@ -171,6 +171,7 @@ class G1TagaEnv(VecEnv):
         self.np_time = b.bind("time")
 
     def _keyframe_state(self, key: int) -> np.ndarray:
+        """Keyframe ``key``'s mjSTATE_INTEGRATION vector: what batch.reset(keyframe=key) leaves in a state row."""
         d = mujoco.MjData(self.model)
         mujoco.mj_resetDataKeyframe(self.model, d, key)
         spec = mujoco.mjtState.mjSTATE_INTEGRATION

@@ -382,7 +382,7 @@ def _render_kernel_serial(heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot,
         _render_row(row, heights, bounds, bmax, bs, inv_c, x0, y0, k, pos, rot, u, v, near, far, metric, out)
 
 
-#: batches smaller than this render on the calling thread (measured: equal at 4 envs, parallel 1.4x at 64)
+#: batches smaller than this render on the calling thread (measured: about even at 2-4 envs, parallel 1.5-2.4x at 38-64)
 PARALLEL_MIN_ENVS = 8
 
 
