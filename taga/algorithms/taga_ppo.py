@@ -139,8 +139,14 @@ class TagaPPO(PPO):
             s_next[done] = extras["terminal_amp"].to(self.device)[done]
         pairs = torch.cat((self._amp_state, s_next), dim=-1)
         self._amp_state = None
-        self.amp_replay.push(pairs)
+        # Envs whose physics blew up were reset to the keyframe inside the step: their pair is no transition of
+        # the policy, so it earns no style reward and stays out of the replay buffer (the env's reward is 0 too).
+        unstable = extras.get("unstable")
+        valid = None if unstable is None else ~unstable.to(self.device).view(-1).bool()
+        self.amp_replay.push(pairs if valid is None else pairs[valid])
         reward = self.discriminator.style_reward(pairs)
+        if valid is not None:
+            reward = torch.where(valid, reward, torch.zeros_like(reward))
         self._amp_reward_sum = self._amp_reward_sum + reward.mean()
         self._amp_reward_steps += 1
         return reward

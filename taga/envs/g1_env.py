@@ -155,6 +155,7 @@ class G1TagaEnv(VecEnv):
         self._setup_domain_rand()
         self._reset_envs(torch.arange(B, device=dev))
         self._state = self._build_state(advance=False, reset_ids=torch.arange(B, device=dev))
+        self._update_commands()
         self._compute_sensors(torch.arange(B, device=dev))
         self._obs = self._compute_obs()
         self._build_spaces()
@@ -341,8 +342,9 @@ class G1TagaEnv(VecEnv):
         unstable = self._unstable()
         self._start_depth(self._depth_clock_tick() & ~unstable)
         s = self._build_state()
-        self._update_commands(s)
 
+        # The step is scored against the command the policy observed when it acted; heading control then
+        # updates the yaw command for the next observation (a new tensor: s.command keeps the observed one).
         terms_rew = torch.stack([REWARD_TABLE[k].func(s, self.cfg.rewards) for k in self.active_terms])
         terms_rew *= self._term_scale[:, None]
         self._episode_sums += terms_rew
@@ -360,7 +362,9 @@ class G1TagaEnv(VecEnv):
         rew = torch.where(unstable, torch.zeros_like(rew), rew)
         self._state = s
 
-        extras = {"time_outs": time_outs, "log": {}}
+        # Every tensor handed out here is new: rsl-rl keeps references to them (and to the observations) until
+        # its update, so nothing below may write into a returned tensor (tests/test_data_path.py checks it).
+        extras = {"time_outs": time_outs, "unstable": unstable, "log": {}}
         reset_ids = dones.nonzero(as_tuple=False).flatten()
         terminal_amp = self._amp_obs()
         extras["terminal_amp"] = terminal_amp
@@ -369,6 +373,7 @@ class G1TagaEnv(VecEnv):
             self._curriculum(reset_ids)
             self._reset_envs(reset_ids)
             self._state = self._build_state(advance=False, reset_ids=reset_ids)
+        self._update_commands()  # after the rewards (scored on the observed command) and the resets
         self._compute_sensors(reset_ids)
         # without resets the state did not change since terminal_amp was computed: reuse it
         self._obs = self._compute_obs(amp=terminal_amp if reset_ids.numel() == 0 else None)
@@ -422,17 +427,21 @@ class G1TagaEnv(VecEnv):
         cmd = lo + (hi - lo) * u
         stand = torch.rand(n, generator=self.rng).to(self.device) < cc.standing_fraction
         cmd[stand] = 0.0
-        self.commands[ids] = cmd
+        commands = self.commands.clone()  # never write into a tensor an MdpState or an observation may hold
+        commands[ids] = cmd
+        self.commands = commands
         self._standing[ids] = stand
 
-    def _update_commands(self, s: MdpState) -> None:
+    def _update_commands(self) -> None:
+        """Heading control: the next yaw-rate command steers toward the tile's heading (a new commands tensor)."""
         cc = self.cfg.commands
         if not (cc.heading_control and self.terrain.steer):
             return
         yaw = yaw_from_quat(self._pelvis_quat)
         err = wrap_to_pi(self.target_heading - yaw)
         yaw_cmd = (cc.heading_gain * err).clamp(cc.yaw_rate[0], cc.yaw_rate[1])
-        self.commands[:, 2] = torch.where(self._standing, torch.zeros_like(yaw_cmd), yaw_cmd)
+        yaw_cmd = torch.where(self._standing, torch.zeros_like(yaw_cmd), yaw_cmd)
+        self.commands = torch.cat([self.commands[:, :2], yaw_cmd.unsqueeze(1)], dim=1)
 
     # ------------------------------------------------------------------------------ resets
 
@@ -453,7 +462,8 @@ class G1TagaEnv(VecEnv):
             self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
             return
         walked = (self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]).norm(dim=-1)
-        commanded = self.commands[ids, :2].norm(dim=-1) * self.episode_length_buf[ids].float() * self.dt
+        # sim_steps, not episode_length_buf: rsl-rl randomises the latter at every learn() (init_at_random_ep_len)
+        commanded = self.commands[ids, :2].norm(dim=-1) * self.sim_steps[ids].float() * self.dt
         new = t.update_levels(self.levels[ids].cpu().numpy(), walked.cpu().numpy(), commanded.cpu().numpy(), self.np_rng)
         self.levels[ids] = torch.as_tensor(new, device=self.device, dtype=torch.long)
 
@@ -501,7 +511,8 @@ class G1TagaEnv(VecEnv):
         self.body_acc[ids] = 0.0
         self.ddq[ids] = 0.0
         self.last_dq[ids] = self._t(self.np_qvel[np_ids])[:, self.dof_j]
-        self.proprio_hist[ids] = 0.0  # refilled with the first frame in _compute_obs
+        # proprio_hist is not cleared here: the last observation handed out is a view of it (rsl-rl still holds
+        # it); _compute_obs builds a new history and fills the reset envs' rows with their first frame.
         self._fresh[ids] = True
         self._sample_commands(ids)
         if self.cfg.domain_rand.enabled:
@@ -666,7 +677,7 @@ class G1TagaEnv(VecEnv):
     # ------------------------------------------------------------------------------ logging
 
     def _log_episodes(self, ids, terms, unstable, log) -> None:
-        ep_s = self.episode_length_buf[ids].float().clamp(min=1) * self.dt
+        ep_s = self.sim_steps[ids].float().clamp(min=1) * self.dt
         means = (self._episode_sums[:, ids] / ep_s).mean(dim=1)
         self._episode_sums[:, ids] = 0.0
         for i, k in enumerate(self.active_terms):
