@@ -1,30 +1,31 @@
-"""Evaluate a checkpoint with the paper's Table 1 protocol (success rate per terrain).
+"""Evaluate a checkpoint: the paper's Table 1 protocol (success rate per terrain), or the flat-ground protocol.
 
     python evaluate.py --checkpoint logs/g1_taga/<run>/model_1500.pt [--trials 100] [--sets gaps beam]
+    python evaluate.py --checkpoint checkpoints/g1_mlp_flat.pt --protocol flat [--trials 10] [--csv flat.csv]
+
+The flat protocol runs every command of a (v_x, yaw rate) grid for --trials episodes of 20 s and prints, per
+command, the survival rate, the mean |v - c| per axis, the mean swing (air) time of each foot, the stepping rate
+and the time fractions with no / both feet down (taga.evaluation.FLAT_COLUMNS).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 
 import torch
 
-from taga.evaluation import EvalCfg, evaluate
+from taga.evaluation import FLAT_COLUMNS, EvalCfg, FlatEvalCfg, evaluate, evaluate_flat
 from taga.envs.g1_env import G1TagaEnv
 from taga.runner import TagaRunner
-from taga.tasks import get_task
+from taga.tasks import task_for_checkpoint
 import terrains
 
 
 def load_policy(checkpoint: str):
     ckpt = torch.load(checkpoint, weights_only=True, map_location="cpu")
-    meta = (ckpt.get("infos") or {}).get("meta", {})
-    name = meta.get("task", "g1_taga")
-    kwargs = {"stage": meta.get("stage", 1)}
-    if name == "g1_taga":
-        kwargs["variant"] = meta.get("variant", "taga")
-    factory = lambda: get_task(name, **kwargs)  # noqa: E731
+    factory = lambda: task_for_checkpoint(ckpt)  # noqa: E731
     task = factory()
     task.env.terrain.kind = "flat"
     env = G1TagaEnv(task.env, num_envs=1)
@@ -36,13 +37,24 @@ def load_policy(checkpoint: str):
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--checkpoint", required=True)
-    p.add_argument("--trials", type=int, default=100)
+    p.add_argument("--protocol", choices=("table1", "flat"), default="table1")
+    p.add_argument("--trials", type=int, default=None, help="trials per set (table1, default 100) / per command (flat, default 10)")
+    p.add_argument("--csv", default=None, help="flat: write the table as CSV here")
     p.add_argument("--sets", nargs="*", default=list(terrains.EVAL_SET_NAMES), choices=list(terrains.EVAL_SET_NAMES))
     p.add_argument("--command_vx", type=float, default=0.8)
     p.add_argument("--out", default=None, help="write the results as JSON here")
     args = p.parse_args(argv)
     factory, policy = load_policy(args.checkpoint)
-    cfg = EvalCfg(trials=args.trials, sets=tuple(args.sets), command_vx=args.command_vx)
+    if args.protocol == "flat":
+        rows = evaluate_flat(factory(), policy, FlatEvalCfg(trials=args.trials or 10))
+        print_flat(rows)
+        if args.csv:
+            with open(args.csv, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=FLAT_COLUMNS)
+                w.writeheader()
+                w.writerows(rows)
+        return
+    cfg = EvalCfg(trials=args.trials or 100, sets=tuple(args.sets), command_vx=args.command_vx)
     results = evaluate(factory, policy, cfg)
     print(f"{'terrain':<18}{'trials':>8}{'success':>10}")
     for r in results:
@@ -50,6 +62,15 @@ def main(argv=None) -> None:
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
+
+
+def print_flat(rows: list[dict]) -> None:
+    head = ["vx_cmd", "yaw_cmd", "trials", "survival", "vx_err", "vy_err", "yaw_err", "vx_mean", "air_L", "air_R",
+            "steps/s", "flight", "double"]
+    print("".join(f"{h:>9}" for h in head))
+    for r in rows:
+        vals = [r[c] for c in FLAT_COLUMNS]
+        print("".join(f"{v:>9}" if isinstance(v, (str, int)) else f"{v:>9.3f}" for v in vals))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import torch
 
 from taga.envs.g1_env import G1TagaEnv
 from taga.runner import TagaRunner
-from taga.tasks import TASKS, apply_overrides, get_task
+from taga.tasks import TASKS, apply_overrides, task_for_checkpoint
 from taga.viz import RolloutLogger
 
 
@@ -31,13 +31,7 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
 
     ckpt = torch.load(args.checkpoint, weights_only=True, map_location="cpu")
-    meta = (ckpt.get("infos") or {}).get("meta", {})
-    task_name = args.task or meta.get("task", "g1_taga")
-    kwargs = {"stage": meta.get("stage", 1)}
-    if task_name == "g1_taga":
-        kwargs["variant"] = meta.get("variant", "taga")
-        kwargs["amp"] = "discriminator_state_dict" in ckpt or "amp_state_dict" in ckpt
-    task = get_task(task_name, **kwargs)
+    task = task_for_checkpoint(ckpt, args.task)
     if args.terrain:
         apply_overrides(task.env, {"terrain__kind": args.terrain})
     task.env.terminations.episode_length_s = max(task.env.terminations.episode_length_s, args.steps * 0.02)

@@ -10,10 +10,8 @@ import torch
 
 from taga.envs.g1_env import G1TagaEnv
 from taga.runner import TagaRunner
-from taga.tasks import TASKS, apply_overrides, get_task
+from taga.tasks import TASKS, apply_overrides, apply_setting, get_task
 
-CPU_DEFAULTS = {"num_envs": 64, "max_iterations": 1500}
-"""Defaults on a CPU (a 2-core laptop-sized machine); the paper's scale is for GPUs."""
 GPU_DEFAULTS = {"num_envs": 4096, "max_iterations": 30000}
 """Defaults on CUDA (paper: 30k iterations, then 10k of fine-tuning)."""
 
@@ -21,8 +19,8 @@ GPU_DEFAULTS = {"num_envs": 4096, "max_iterations": 30000}
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--task", default="g1_taga", choices=sorted(TASKS))
-    p.add_argument("--num_envs", type=int, default=None, help="parallel envs (CPU default 64)")
-    p.add_argument("--max_iterations", type=int, default=None, help="PPO iterations (CPU default 1500)")
+    p.add_argument("--num_envs", type=int, default=None, help="parallel envs (CPU default: the task's, g1_taga 64, g1_mlp 256)")
+    p.add_argument("--max_iterations", type=int, default=None, help="PPO iterations (CPU default: the task's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--stage", type=int, choices=(1, 2), default=1, help="2 = fine-tuning with randomisation (needs --checkpoint)")
@@ -37,6 +35,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--inactive-gaze", dest="inactive_gaze", action="store_true", help="TAGA-InactiveGaze: fixed ROI")
     p.add_argument("--hs-only", dest="hs_only", action="store_true", help="TAGA-HSOnly: no depth")
     p.add_argument("--no-amp", dest="no_amp", action="store_true", help="TAGA-NoAMP: no discriminator, no style reward")
+    p.add_argument("--paper", action="store_true",
+                   help="g1_mlp: the paper's reward table, action scale and PPO numbers instead of the baseline recipe")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.PATH=VALUE",
+                   help="override a config value, e.g. env.rewards.sigma_v=0.25, reward.alive=0.5, alg.num_mini_batches=4 "
+                        "(repeatable; see taga.tasks.apply_setting)")
     p.add_argument("--motion-dir", dest="motion_dir", default=None, help="folder of reference clips (CSV / npz) for AMP")
     return p.parse_args(argv)
 
@@ -55,7 +58,7 @@ def build(args):
     else:
         if variant != "taga" or args.no_amp:
             raise SystemExit(f"ablation flags apply to g1_taga only, not to {args.task}")
-        task = get_task(args.task, stage=args.stage)
+        task = get_task(args.task, stage=args.stage, paper=args.paper)
     if args.terrain:
         apply_overrides(task.env, {"terrain__kind": args.terrain})
     if args.motion_dir:
@@ -63,6 +66,8 @@ def build(args):
         if amp_cfg is None:
             raise SystemExit("--motion-dir needs AMP (drop --no-amp)")
         amp_cfg["motion_dir"] = args.motion_dir
+    for setting in args.settings:
+        apply_setting(task, setting)
     if args.save_interval:
         task.train["save_interval"] = args.save_interval
     return task
@@ -72,16 +77,18 @@ def main(argv=None) -> None:
     args = parse_args(argv)
     if args.num_threads:
         torch.set_num_threads(args.num_threads)
-    defaults = GPU_DEFAULTS if args.device.startswith("cuda") else CPU_DEFAULTS
-    num_envs = args.num_envs or defaults["num_envs"]
-    iters = args.max_iterations or defaults["max_iterations"]
     if args.stage == 2 and not args.checkpoint:
         raise SystemExit("--stage 2 fine-tunes a stage-1 policy: pass --checkpoint")
     task = build(args)
+    on_gpu = args.device.startswith("cuda")
+    num_envs = args.num_envs or (GPU_DEFAULTS["num_envs"] if on_gpu else task.cpu_num_envs)
+    iters = args.max_iterations or (GPU_DEFAULTS["max_iterations"] if on_gpu else task.cpu_iterations)
     log_dir = args.log_dir or os.path.join("logs", task.name, time.strftime("%Y-%m-%d_%H-%M-%S") + f"_stage{args.stage}_{task.variant}")
 
     env = G1TagaEnv(task.env, num_envs=num_envs, device=args.device, seed=args.seed)
     meta = {"task": task.name, "variant": task.variant, "stage": args.stage}
+    if args.paper:
+        meta["paper"] = True
     runner = TagaRunner(env, task.train, log_dir=log_dir, device=args.device, meta=meta)
     if args.checkpoint or args.resume:
         ckpt = args.checkpoint or newest_checkpoint(log_dir)

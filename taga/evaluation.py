@@ -64,3 +64,109 @@ def evaluate_set(task: TaskCfg, policy, name: str, cfg: EvalCfg, device: str = "
 def evaluate(task_factory, policy, cfg: EvalCfg, device: str = "cpu") -> list[dict]:
     """Success rate on every set; ``task_factory()`` returns a fresh TaskCfg per set."""
     return [evaluate_set(task_factory(), policy, name, cfg, device) for name in cfg.sets]
+
+
+# ---- flat-ground protocol: survival, velocity tracking and gait over a grid of commands -----------------------
+
+@dataclass(kw_only=True)
+class FlatEvalCfg:
+    """The flat-ground protocol (``evaluate.py --protocol flat``)."""
+
+    vx: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    """Forward-speed commands of the grid [m/s]."""
+    yaw: tuple[float, ...] = (-0.5, 0.0, 0.5)
+    """Yaw-rate commands of the grid [rad/s] (every v_x with every yaw rate; v_y = 0)."""
+    trials: int = 10
+    """Episodes per command (each env counts its first episode only)."""
+    episode_s: float = 20.0
+    """Episode length [s]: an episode that lasts it counts as survived."""
+    settle_s: float = 2.0
+    """Tracking errors are averaged from this time on (the start from standing is left out) [s]."""
+    seed: int = 0
+    """Seed of the initial-state noise."""
+
+
+FLAT_COLUMNS = ("vx_cmd", "yaw_cmd", "trials", "survival", "vx_err", "vy_err", "yaw_err", "vx_mean",
+                "air_time_left", "air_time_right", "steps_per_s", "flight_frac", "double_frac")
+"""Columns of a flat-evaluation row: the command, the fraction of episodes that lasted, mean |v - c| per axis
+(heading frame, after settle_s, over surviving steps) and the mean forward speed, mean duration of completed
+swings per foot [s], touchdowns per second (both feet), and the fractions of time with no / both feet down."""
+
+
+def evaluate_flat(task: TaskCfg, policy, cfg: FlatEvalCfg, device: str = "cpu") -> list[dict]:
+    """One batched env of len(vx) * len(yaw) * trials envs on flat ground, each with its fixed command; returns
+    one row per command (FLAT_COLUMNS) and a last row 'all' averaged over the commands."""
+    env_cfg = task.env
+    env_cfg.terrain.kind = "flat"
+    env_cfg.terminations.episode_length_s = cfg.episode_s
+    grid = torch.tensor([(vx, 0.0, w) for vx in cfg.vx for w in cfg.yaw], dtype=torch.float32)
+    cmds = grid.repeat_interleave(cfg.trials, dim=0)
+    n = cmds.shape[0]
+    env = G1TagaEnv(env_cfg, num_envs=n, device=device, seed=cfg.seed)
+    try:
+        env.set_commands(cmds)
+        obs = env.get_observations()
+        running = torch.ones(n, dtype=torch.bool)
+        survived = torch.zeros(n, dtype=torch.bool)
+        err_sum, vx_sum, cnt = torch.zeros(n, 3), torch.zeros(n), torch.zeros(n)
+        air_sum, air_cnt = torch.zeros(n, 2), torch.zeros(n, 2)
+        flight, double, steps = torch.zeros(n), torch.zeros(n), torch.zeros(n)
+        contact = env._state.foot_contact.cpu().clone()
+        settle = int(round(cfg.settle_s / env.dt))
+        with torch.inference_mode():
+            for t in range(env.max_episode_length):
+                obs, _, dones, extras = env.step(policy(obs))
+                done = dones.cpu() > 0
+                s = env._state
+                live = running & ~done  # the state of these envs is their own episode's (no reset this step)
+                now = s.foot_contact.cpu()
+                touchdown = now & ~contact & live.unsqueeze(1)
+                air_sum += torch.where(touchdown, s.foot_last_air_time.cpu(), torch.zeros(()))
+                air_cnt += touchdown.float()
+                contact = now
+                flight += (live & (now.sum(-1) == 0)).float()
+                double += (live & (now.sum(-1) == 2)).float()
+                steps += live.float()
+                if t >= settle:
+                    v = torch.cat([s.torso_lin_vel[:, :2], s.torso_ang_vel[:, 2:3]], dim=-1).cpu()
+                    err_sum += (v - cmds).abs() * live.unsqueeze(1)
+                    vx_sum += v[:, 0] * live
+                    cnt += live.float()
+                survived |= running & done & extras["time_outs"].cpu()
+                running &= ~done
+                if not running.any():
+                    break
+        survived |= running
+    finally:
+        env.close()
+    dur = steps.clamp(min=1) * env.dt
+    per_env = {
+        "survival": survived.float(),
+        "err": err_sum / cnt.clamp(min=1).unsqueeze(1),
+        "vx_mean": vx_sum / cnt.clamp(min=1),
+        "air": air_sum / air_cnt.clamp(min=1),
+        "steps_per_s": air_cnt.sum(-1) / dur,
+        "flight": flight / steps.clamp(min=1),
+        "double": double / steps.clamp(min=1),
+        "tracked": cnt > 0,
+    }
+    rows = []
+    for k, (vx, _, w) in enumerate(grid.tolist()):
+        sl = slice(k * cfg.trials, (k + 1) * cfg.trials)
+        rows.append(_flat_row(vx, w, per_env, sl))
+    rows.append(_flat_row("all", "all", per_env, slice(0, n)))
+    return rows
+
+
+def _flat_row(vx, w, e: dict, sl: slice) -> dict:
+    tracked = e["tracked"][sl]
+    m = lambda x: float(x[sl][tracked].mean()) if bool(tracked.any()) else float("nan")  # noqa: E731
+    return {
+        "vx_cmd": vx, "yaw_cmd": w, "trials": int(e["survival"][sl].numel()),
+        "survival": float(e["survival"][sl].mean()),
+        "vx_err": m(e["err"][:, 0]), "vy_err": m(e["err"][:, 1]), "yaw_err": m(e["err"][:, 2]),
+        "vx_mean": m(e["vx_mean"]),
+        "air_time_left": m(e["air"][:, 0]), "air_time_right": m(e["air"][:, 1]),
+        "steps_per_s": float(e["steps_per_s"][sl].mean()),
+        "flight_frac": float(e["flight"][sl].mean()), "double_frac": float(e["double"][sl].mean()),
+    }

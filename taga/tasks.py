@@ -29,6 +29,9 @@ class PpoCfg:
     """Learning-rate schedule (paper: adaptive, on the KL divergence)."""
     desired_kl: float = 0.01
     """Target KL of the adaptive schedule (the paper does not give it; rsl-rl's default)."""
+    kl_adapt: str = "minibatch"
+    """When the adaptive schedule adapts: after every mini-batch (rsl-rl's rule) or once per 'update'
+    (taga.algorithms.ppo: rsl-rl's per-mini-batch rule drives the rate to its floor in every update here)."""
     gamma: float = 0.99
     """Discount factor (paper: 0.99)."""
     lam: float = 0.95
@@ -53,6 +56,7 @@ class PpoCfg:
             "learning_rate": self.learning_rate,
             "schedule": self.schedule,
             "desired_kl": self.desired_kl,
+            "kl_adapt": self.kl_adapt,
             "gamma": self.gamma,
             "lam": self.lam,
             "clip_param": self.clip_param,
@@ -77,6 +81,10 @@ class TaskCfg:
     """Actor variant: 'mlp', 'taga', 'fullscan', 'inactive_gaze', 'hs_only' (checked on checkpoint load)."""
     ppo: PpoCfg = field(default_factory=PpoCfg)
     """PPO numbers the train dict was built from."""
+    cpu_num_envs: int = 64
+    """train.py's env count on a CPU (a 2-core laptop-sized machine)."""
+    cpu_iterations: int = 1500
+    """train.py's iteration count on a CPU."""
 
 
 STAGE2_TERRAIN_ROUGHNESS = 0.02
@@ -111,18 +119,65 @@ def _train_dict(ppo: PpoCfg, stage: int, actor: dict, critic: dict, algorithm_cl
     }
 
 
-def g1_mlp(stage: int = 1) -> TaskCfg:
-    """The foundation's baseline: rsl-rl MLP actor (proprio only: blind) and MLP critic (proprio + privileged),
-    plain PPO, on flat ground by default (``--terrain grid`` puts it on the curriculum grid)."""
-    ppo = PpoCfg()
+G1_MLP_REWARD_WEIGHTS: dict[str, float] = {
+    # task
+    "alive": 1.0,
+    "track_lin_vel": 1.5,
+    "track_yaw_vel": 0.75,
+    # gait clock (baseline terms)
+    "gait_contact": 0.3,
+    "swing_height": -20.0,
+    # posture and joints
+    "torso_ang_vel": -0.05,
+    "pelvis_orientation": -1.0,
+    "hip_deviation": -1.0,
+    "arm_deviation": -0.05,
+    "waist_deviation": -0.2,
+    "joint_vel": -1.0e-3,
+    "joint_acc": -2.5e-7,
+    "joint_pos_limit": -5.0,
+    "action_rate": -0.01,
+    # contact
+    "foot_slide": -0.2,
+}
+"""The blind baseline's reward (ours: the paper's model is TAGA, and its table under a 3.0 alive bonus makes
+standing still the optimum at a CPU budget, docs/results.md). A small alive bonus, velocity tracking, a gait
+clock that pays each foot whose contact matches its schedule and penalises swing feet off a 8 cm sole height,
+and light regularisers."""
+
+
+G1_MLP_CPU_NUM_ENVS = 256
+"""g1_mlp's CPU env count: at 256 envs physics is ~90 % of an env step on 2 cores (docs/results.md)."""
+G1_MLP_CPU_ITERATIONS = 1500
+"""g1_mlp's CPU iterations (9.2 M samples at 256 envs)."""
+G1_MLP_GAIT_PERIOD_S = 0.8
+"""Gait-clock period of the blind baseline [s] (stance 55 %: a swing of 0.36 s)."""
+
+
+def g1_mlp(stage: int = 1, paper: bool = False) -> TaskCfg:
+    """The foundation's baseline: rsl-rl MLP actor (proprio + gait clock: blind) and MLP critic (proprio +
+    privileged), plain PPO, on flat ground by default (``--terrain grid`` puts it on the curriculum grid).
+
+    Its recipe (reward, gait clock, per-joint action scale, 4 mini-batches) is ours, chosen by the experiments in
+    docs/results.md; ``paper=True`` keeps the paper's reward table, action scale and PPO numbers, no clock."""
+    ppo = PpoCfg() if paper else PpoCfg(num_mini_batches=4, entropy_coef=0.01, init_noise_std=0.5, kl_adapt="update")
     env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="flat", curriculum=True)), stage)
     env.observations.depth = False
+    if not paper:
+        env.reward_weights = dict(G1_MLP_REWARD_WEIGHTS)
+        env.gait_period_s = G1_MLP_GAIT_PERIOD_S
+        env.action_scale_by_effort = True
+        env.only_positive_rewards = True
     mlp = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}
     actor = {**mlp, "distribution_cfg": _distribution(ppo)}
     critic = dict(mlp)
-    groups = {"actor": ["proprio"], "critic": ["proprio", "privileged"]}
-    train = _train_dict(ppo, stage, actor, critic, "rsl_rl.algorithms:PPO", {}, groups)
-    return TaskCfg(name="g1_mlp", env=env, train=train, variant="mlp", ppo=ppo)
+    clock = [] if paper else ["gait"]
+    groups = {"actor": ["proprio", *clock], "critic": ["proprio", *clock, "privileged"]}
+    # TagaPPO with its TAGA objectives off is PPO with the KL schedule choice and the KL trace in the logs
+    plain = {"amp_cfg": None, "cmoe_cfg": None, "roi_loss_coef": 0.0}
+    train = _train_dict(ppo, stage, actor, critic, "taga.algorithms.taga_ppo:TagaPPO", plain, groups)
+    return TaskCfg(name="g1_mlp", env=env, train=train, variant="mlp", ppo=ppo,
+                   cpu_num_envs=G1_MLP_CPU_NUM_ENVS, cpu_iterations=G1_MLP_CPU_ITERATIONS)
 
 
 def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True) -> TaskCfg:
@@ -162,6 +217,61 @@ def get_task(name: str, **kwargs) -> TaskCfg:
     if name not in TASKS:
         raise KeyError(f"unknown task '{name}'; known tasks: {sorted(TASKS)}")
     return TASKS[name](**kwargs)
+
+
+def task_for_checkpoint(ckpt: dict, task_name: str | None = None) -> TaskCfg:
+    """The task a checkpoint (a loaded dict) was trained with, from the metadata train.py records in it."""
+    meta = (ckpt.get("infos") or {}).get("meta", {})
+    name = task_name or meta.get("task", "g1_taga")
+    kwargs = {"stage": meta.get("stage", 1)}
+    if name == "g1_taga":
+        kwargs["variant"] = meta.get("variant", "taga")
+        kwargs["amp"] = "discriminator_state_dict" in ckpt or "amp_state_dict" in ckpt
+    elif meta.get("paper"):
+        kwargs["paper"] = True
+    return get_task(name, **kwargs)
+
+
+def apply_setting(task: TaskCfg, setting: str) -> None:
+    """Apply one ``--set`` setting ``SECTION.PATH=VALUE`` to a task (VALUE is a Python literal or a string).
+
+    SECTION ``env``: an EnvCfg field (``env.rewards.sigma_v=0.25``, ``env.action_scale_by_effort=True``);
+    ``reward``: one reward weight (``reward.alive=0.5``); ``alg``, ``actor``, ``critic``, ``train``: a key of the
+    rsl-rl train dict's algorithm, actor or critic section or of its top level (``alg.num_mini_batches=4``,
+    ``actor.distribution_cfg.init_std=0.5``, ``train.num_steps_per_env=48``). Unknown names raise.
+    """
+    import ast
+
+    from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights
+
+    if "=" not in setting or "." not in setting.split("=", 1)[0]:
+        raise ValueError(f"--set takes SECTION.PATH=VALUE, got '{setting}'")
+    key, raw = setting.split("=", 1)
+    try:
+        value = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        value = raw
+    section, path = key.split(".", 1)
+    if section == "env":
+        apply_overrides(task.env, {path.replace(".", "__"): value})
+    elif section == "reward":
+        if path not in REWARD_TABLE and path not in BASELINE_TERMS:
+            raise KeyError(f"unknown reward term '{path}'")
+        if task.env.reward_weights is None:
+            task.env.reward_weights = reward_weights(task.env.stage)
+        task.env.reward_weights[path] = float(value)
+    elif section in ("alg", "actor", "critic", "train"):
+        node = task.train if section == "train" else task.train[{"alg": "algorithm"}.get(section, section)]
+        *parents, leaf = path.split(".")
+        for p in parents:
+            if not isinstance(node.get(p), dict):
+                raise KeyError(f"unknown train-config section '{p}' in '{key}'")
+            node = node[p]
+        if leaf not in node:
+            raise KeyError(f"unknown train-config key '{leaf}' in '{key}' (known: {sorted(node)})")
+        node[leaf] = value
+    else:
+        raise KeyError(f"unknown --set section '{section}' (env, reward, alg, actor, critic, train)")
 
 
 def apply_overrides(cfg, overrides: dict) -> None:

@@ -54,6 +54,7 @@ def random_obs(n: int, generator: torch.Generator | None = None) -> TensorDict:
             "height_scan": r(*layout.SCAN_SHAPE),
             "privileged": r(layout.PRIV_DIM),
             "amp": r(AMP_DIM),
+            "gait": r(4),
         },
         batch_size=[n],
     )
@@ -361,6 +362,9 @@ def test_amp_pairs_never_use_a_post_reset_state():
 
 
 # ----------------------------------------------------------------------------------------------- TagaPPO
+KL_TRACE_KEYS = {"kl_first", "kl_mean", "kl_max", "kl_last", "lr_min", "lr_max", "update_fraction"}
+
+
 def test_update_end_to_end_reports_every_term():
     alg, env, cfg = make_alg()
     assert alg.symmetry is not None and alg.use_roi_loss and alg.cmoe is not None
@@ -375,8 +379,9 @@ def test_update_end_to_end_reports_every_term():
     expected = {
         "surrogate", "value", "entropy", "symmetry", "con", "roi", "gate_entropy",
         "amp_disc", "amp_grad_pen", "disc_acc_policy", "disc_acc_expert", "amp_reward",
-    }  # fmt: skip
+    } | KL_TRACE_KEYS  # fmt: skip
     assert set(loss) == expected
+    assert loss["kl_first"] == 0.0  # the first mini-batch is measured before any gradient step
     assert all(math.isfinite(v) for v in loss.values()), loss
     assert 0.0 <= loss["amp_reward"] <= 1.0
     assert 0.0 <= loss["disc_acc_policy"] <= 1.0 and 0.0 <= loss["disc_acc_expert"] <= 1.0
@@ -392,7 +397,7 @@ def test_variants_without_amp_cmoe_gaze_or_symmetry():
     assert alg.discriminator is None and alg.cmoe is None and not alg.use_roi_loss
     rollout(alg, env, cfg["num_steps_per_env"])
     loss = alg.update()
-    assert set(loss) == {"surrogate", "value", "entropy", "gate_entropy"}
+    assert set(loss) - KL_TRACE_KEYS == {"surrogate", "value", "entropy", "gate_entropy"}
     assert "cmoe_state_dict" not in alg.save() and "discriminator_state_dict" not in alg.save()
 
 
@@ -492,3 +497,24 @@ def test_instance_noise_trains_on_noisy_inputs_but_reports_clean_accuracy():
     d.set_input_mask(zero)  # masked entries get no noise either: a fully masked D sees constants
     a, b = d.loss(reference, policy, 0.0, input_noise_std=1.0), d.loss(reference, policy, 0.0, input_noise_std=1.0)
     assert torch.allclose(a["disc"], b["disc"])
+
+
+def test_per_update_kl_schedule_stops_early_and_adapts_once():
+    """kl_adapt='update': one rate for the whole update; a mini-batch whose KL to the rollout policy exceeds
+    KL_STOP x desired_kl ends the update unstepped; the rate is then adapted once by rsl-rl's rule."""
+    from taga.algorithms.ppo import KL_STOP, adapted_lr
+
+    alg, env, cfg = make_alg()
+    alg.kl_adapt = "update"
+    alg.desired_kl = 1e-4  # so small that a rate of 1e-2 overshoots within the first steps
+    alg.learning_rate = 1e-2
+    for g in alg.optimizer.param_groups:
+        g["lr"] = 1e-2
+    rollout(alg, env, cfg["num_steps_per_env"])
+    loss = alg.update()
+    total = alg.num_learning_epochs * alg.num_mini_batches
+    assert loss["lr_min"] == loss["lr_max"] == 1e-2  # every stepped mini-batch used the update's one rate
+    assert loss["kl_last"] > KL_STOP * 1e-4 and loss["update_fraction"] < 1.0  # stopped early ...
+    assert round(loss["update_fraction"] * total) >= 1  # ... after at least one step (the first KL is 0)
+    assert alg.learning_rate == adapted_lr(1e-2, loss["kl_last"], 1e-4) == 1e-2 / 1.5
+    assert all(g["lr"] == alg.learning_rate for g in alg.optimizer.param_groups)

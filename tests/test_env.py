@@ -173,7 +173,7 @@ def test_curriculum_promotes_walkers_and_demotes_stragglers():
     env.np_qpos[0, 0] = env.spawn_pos[0, 0].item() + 4.5  # walked 4.5 m > half of the 8 m tile
     env.np_qpos[1, 0] = env.spawn_pos[1, 0].item() + 0.5  # walked 0.5 m ...
     env.commands[1, :2] = torch.tensor([1.0, 0.0])  # ... of the 10 m asked in 10 s
-    env.episode_length_buf[:] = 500
+    env.sim_steps[:] = 500  # the real episode clock (episode_length_buf may be randomised by rsl-rl)
     env.batch.forward()
     env._state = env._build_state(advance=False)
     env._curriculum(torch.tensor([0, 1]))

@@ -28,6 +28,7 @@ def make_state(B: int = 2, **kw) -> MdpState:
         foot_last_air_time=z(B, 2), foot_last_contact_time=z(B, 2), foot_vel=z(B, 2, 3),
         foot_gravity=grav.unsqueeze(1).expand(B, 2, 3).clone(),
         foot_pos=torch.tensor([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]]).expand(B, 2, 3).clone(),
+        foot_height=z(B, 2), gait_phase=z(B, 2),
         hip_pitch_acc=z(B, 2), flat_gate=torch.ones(B), root_height_terrain=torch.full((B,), 0.75),
         root_height_origin=torch.full((B,), 0.75), out_of_bounds=torch.zeros(B, dtype=torch.bool),
         penetration=torch.full((B, 3), -0.1), penetration_speed=z(B, 3),
@@ -224,3 +225,16 @@ def test_frame_helpers_match_their_definitions():
                   torch.tensor([[math.cos(math.pi / 12), 0.0, math.sin(math.pi / 12), 0.0]], dtype=torch.float64))
     torch.testing.assert_close(heading_rotate_inverse(qy, torch.tensor([[0.0, 2.0, 0.5]], dtype=torch.float64)),
                                torch.tensor([[2.0, 0.0, 0.5]], dtype=torch.float64))
+
+
+def test_gait_clock_terms():
+    # left scheduled in stance (phase 0.2 < 0.55), right in swing (0.7): left down + right up matches twice
+    phase = torch.tensor([[0.2, 0.7], [0.2, 0.7], [0.6, 0.1]])
+    contact = torch.tensor([[True, False], [True, True], [True, True]])
+    s = make_state(B=3, gait_phase=phase, foot_contact=contact, foot_height=torch.tensor([[0.0, 0.05], [0.0, 0.0], [0.0, 0.0]]))
+    assert R.gait_contact(s, P).tolist() == [2.0, 1.0, 1.0]
+    # only feet in the air count: (0.05 - 0.08)^2 for the first env's right foot, nothing for the others
+    assert torch.allclose(R.swing_height(s, P), torch.tensor([0.03**2, 0.0, 0.0]))
+    assert R.term_function("gait_contact") is R.gait_contact and R.term_function("alive") is R.alive
+    with pytest.raises(KeyError):
+        R.term_function("nope")

@@ -13,6 +13,7 @@ height_scan  (3, 21, 21): reverse the j (y) index and negate the y channel
 depth        (1, 36, 64): reverse the width (the horizontally flipped virtual camera)
 privileged   linear velocity polar, height unchanged, contact flags (left, right) swapped
 amp          taga.common.amp.mirror_amp
+gait         the blind baseline's clock (sin L, sin R, cos L, cos R): left and right swapped
 actions      the joint mirror (targets are q0 + scale * a with a symmetric q0)
 ============ ==================================================================================================
 """
@@ -97,12 +98,20 @@ def mirror_amp_group(x: torch.Tensor) -> torch.Tensor:
     return mirror_amp(x)
 
 
+def mirror_gait(x: torch.Tensor) -> torch.Tensor:
+    """Mirror (..., 4) gait clocks [sin L, sin R, cos L, cos R]: the legs swap (the right leg runs half a period
+    behind the left either way, so the mirrored clock is a valid clock)."""
+    _check_last(x, (4,), "gait")
+    return x[..., [1, 0, 3, 2]]
+
+
 MIRRORS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "proprio": mirror_proprio,
     "height_scan": mirror_height_scan,
     "depth": mirror_depth,
     "privileged": mirror_privileged,
     "amp": mirror_amp_group,
+    "gait": mirror_gait,
 }
 """Mirror function per observation group."""
 

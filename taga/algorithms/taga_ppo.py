@@ -33,6 +33,7 @@ from rsl_rl.utils import reduce_gradients_in_buckets
 from taga.algorithms.amp import AmpCfg, AmpDiscriminator, ReplayBuffer
 from taga.algorithms.cmoe import CmoeCfg, CmoeHead
 from taga.algorithms.motion import MotionLibrary
+from taga.algorithms.ppo import KL_ADAPT_MODES, KL_STOP, KlTrace, adapted_lr
 from taga.algorithms.roi_loss import ROI_MARGIN, roi_boundary_loss
 from taga.common.amp import AMP_DIM, mirror_amp
 
@@ -51,6 +52,7 @@ class TagaPPO(PPO):
         roi_margin: float = ROI_MARGIN,
         motion_library: MotionLibrary | None = None,
         rnd_cfg: dict | None = None,
+        kl_adapt: str = "minibatch",
         **ppo_kwargs,
     ) -> None:
         """Args beyond rsl-rl PPO's:
@@ -59,12 +61,19 @@ class TagaPPO(PPO):
             roi_loss_coef: lambda_b; L_roi is skipped when 0 or when the actor has no gaze (``has_gaze`` False).
             roi_margin: the boundary margin m of L_roi.
             motion_library: ready reference motion (tests); None loads ``amp_cfg["motion_dir"]`` or the default set.
+            kl_adapt: "minibatch" (rsl-rl) or "update": when the adaptive schedule adapts (taga.algorithms.ppo).
         """
         if rnd_cfg:
             raise ValueError("TagaPPO does not support RND (rnd_cfg must be None)")
         if actor.is_recurrent or critic.is_recurrent:
             raise ValueError("TagaPPO supports feed-forward actor and critic only")
         super().__init__(actor, critic, storage, rnd_cfg=None, **ppo_kwargs)
+        self.kl_trace = KlTrace()
+        """KL of every mini-batch and the learning rate over the update (logged as kl_* and lr_*)."""
+        if kl_adapt not in KL_ADAPT_MODES:
+            raise ValueError(f"kl_adapt must be one of {KL_ADAPT_MODES}, got '{kl_adapt}'")
+        self.kl_adapt = kl_adapt
+        """When the adaptive schedule adapts the rate: after every mini-batch (rsl-rl) or once per update."""
         groups = dict(storage.observations.items())
 
         # Gaze boundary loss
@@ -178,7 +187,10 @@ class TagaPPO(PPO):
                 distribution_params = tuple(p[:n] for p in self.actor.output_distribution_params)
                 entropy = self.actor.output_entropy[:n]
                 if self.desired_kl is not None and self.schedule == "adaptive":
-                    self._adapt_learning_rate(batch.old_distribution_params, distribution_params)
+                    kl = self._adapt_learning_rate(batch.old_distribution_params, distribution_params)
+                    if self.kl_adapt == "update" and kl > KL_STOP * self.desired_kl:
+
+                        break  # early stop: this mini-batch is not stepped, the rest of the update is skipped
 
                 ratio = torch.exp(actions_log_prob - torch.squeeze(batch.old_actions_log_prob))
                 advantages = torch.squeeze(batch.advantages)
@@ -238,30 +250,38 @@ class TagaPPO(PPO):
         self.critic.update_normalization(obs)
 
         loss_dict = {key: float(value) / max(num_updates, 1) for key, value in sums.items()}
+        if self.kl_adapt == "update" and self.desired_kl is not None and self.schedule == "adaptive":
+            self._set_learning_rate(adapted_lr(self.learning_rate, float(self.kl_trace.kls[-1]), self.desired_kl))
+        loss_dict.update(self.kl_trace.summary())
+        loss_dict["update_fraction"] = num_updates / (self.num_learning_epochs * self.num_mini_batches)
         if self.amp_cfg is not None and self._amp_reward_steps > 0:
             loss_dict["amp_reward"] = float(self._amp_reward_sum) / self._amp_reward_steps
             self._amp_reward_sum, self._amp_reward_steps = 0.0, 0
         self.storage.clear()
         return loss_dict
 
-    def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> None:
-        """rsl-rl's adaptive KL schedule (same rule and bounds as PPO.update), for every parameter group."""
+    def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> float:
+        """The mini-batch's KL to the rollout policy (recorded in the trace and returned); rsl-rl's adaptive rule
+        is applied to it here with ``kl_adapt="minibatch"``, once after the update with ``"update"``."""
         with torch.inference_mode():
             kl_mean = torch.mean(self.actor.get_kl_divergence(old_params, new_params))
             if self.is_multi_gpu:
                 torch.distributed.all_reduce(kl_mean, op=torch.distributed.ReduceOp.SUM)
                 kl_mean /= self.gpu_world_size
-            if self.gpu_global_rank == 0:
-                if kl_mean > self.desired_kl * 2.0:
-                    self.learning_rate = max(1e-5, self.learning_rate / 1.5)
-                elif kl_mean < self.desired_kl / 2.0 and kl_mean > 0.0:
-                    self.learning_rate = min(1e-2, self.learning_rate * 1.5)
-            if self.is_multi_gpu:
-                lr_tensor = torch.tensor(self.learning_rate, device=self.device)
-                torch.distributed.broadcast(lr_tensor, src=0)
-                self.learning_rate = lr_tensor.item()
-            for param_group in self.optimizer.param_groups:
-                param_group["lr"] = self.learning_rate
+            self.kl_trace.record(kl_mean, self.learning_rate)
+            if self.kl_adapt == "minibatch":
+                self._set_learning_rate(adapted_lr(self.learning_rate, float(kl_mean), self.desired_kl))
+            return float(kl_mean)
+
+    def _set_learning_rate(self, lr: float) -> None:
+        if self.gpu_global_rank == 0:
+            self.learning_rate = lr
+        if self.is_multi_gpu:
+            lr_tensor = torch.tensor(self.learning_rate, device=self.device)
+            torch.distributed.broadcast(lr_tensor, src=0)
+            self.learning_rate = lr_tensor.item()
+        for param_group in self.optimizer.param_groups:
+            param_group["lr"] = self.learning_rate
 
     def _taga_losses(self, batch: RolloutStorage.Batch) -> tuple[torch.Tensor | float, dict[str, torch.Tensor]]:
         """lambda_b L_roi + lambda_c L_con of the mini-batch (all rows, augmented ones included) and their logs.

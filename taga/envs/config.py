@@ -134,7 +134,18 @@ class EnvCfg:
     decimation: int = 4
     """Physics steps per policy step: 4 x 5 ms = 20 ms, the policy runs at 50 Hz (paper)."""
     action_scale: float = 0.25
-    """Joint target = default pose + action_scale * action [rad]."""
+    """Joint target = default pose + action_scale * action [rad] (see action_scale_by_effort)."""
+    action_scale_by_effort: bool = False
+    """If True, joint j's scale is action_scale * effort_limit_j / kp_j (mjlab's convention): an action of 1/action_scale
+    asks for the joint's full torque from its PD, so every joint gets the same torque authority per unit action."""
+    only_positive_rewards: bool = False
+    """Clip each step's summed reward at 0 (legged_gym's only_positive_rewards): with penalties larger than the
+    positive terms, a negative step reward pays the policy to end its episode early (measured, docs/results.md)."""
+    gait_period_s: float = 0.0
+    """Gait clock (the blind baseline's recipe, not in the paper): with a period > 0 the env keeps a phase per env
+    advancing by dt / period each step (the right leg half a period behind the left), hands out sin / cos of each
+    leg's phase as the ``gait`` observation group, and the gait_contact / swing_height terms read it
+    (their constants in RewardParams); 0 turns the clock off."""
     action_clip: float = 10.0
     """Actions are clipped to [-action_clip, action_clip] before scaling."""
     nthread: int = 0

@@ -24,11 +24,12 @@ from taga.common import g1, layout
 from taga.common.amp import AMP_DIM, amp_descriptor
 from taga.common.math import heading_rotate_inverse, projected_gravity, quat_from_yaw, quat_rotate, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
 from taga.envs.config import EnvCfg
-from taga.envs.mdp.rewards import REWARD_TABLE, reward_weights
+from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights
 from taga.envs.mdp.state import MdpState
 from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
 from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
 from taga.envs.scene import HFIELD_SAMPLES_PER_CELL, SceneTerrain, build_scene_terrain
+from taga.envs.state_kernel import StateBuffers, StateIndex, derive_state
 from taga.envs.sensors import DepthCamera, DepthCameraCfg, DepthDegradeCfg, HeightScanCfg, degrade_depth, height_scan
 
 GRAVITY = 9.81
@@ -75,13 +76,16 @@ class G1TagaEnv(VecEnv):
         self.q_limits = torch.tensor(lim["position"], dtype=torch.float32, device=dev)
         self.dq_max = torch.tensor(lim["velocity"], dtype=torch.float32, device=dev)
         self.tau_max = torch.tensor(lim["effort"], dtype=torch.float32, device=dev)
+        self.action_scale = self._action_scale()
+        """(29,) joint-target offset per unit action [rad]."""
         self.gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=dev)
         """World gravity; framelinacc sensors include -g, adding it back leaves the link's true acceleration."""
         self.weights = cfg.reward_weights if cfg.reward_weights is not None else reward_weights(cfg.stage)
-        unknown = set(self.weights) - set(REWARD_TABLE)
+        unknown = set(self.weights) - set(REWARD_TABLE) - set(BASELINE_TERMS)
         if unknown:
             raise ValueError(f"unknown reward terms in reward_weights: {sorted(unknown)}")
         self.active_terms = [k for k, w in self.weights.items() if w != 0.0]
+        self._term_funcs = [REWARD_TABLE[k].func if k in REWARD_TABLE else BASELINE_TERMS[k] for k in self.active_terms]
         self._sensor_cols()
 
         # ---- sensors
@@ -118,11 +122,11 @@ class G1TagaEnv(VecEnv):
         self.commands = z(B, 3)
         self.target_heading = z(B)
         self.proprio_hist = z(B, layout.HISTORY, layout.FRAME)
-        self.last_dq = z(B, 29)
-        self.last_body_pos = z(B, self.model.nbody, 3)
-        self.last_body_vel = z(B, self.model.nbody, 3)
-        self.body_acc = z(B, self.model.nbody, 3)
-        self.ddq = z(B, 29)
+        nb_ = self.model.nbody
+        self._hist = tuple(np.zeros(shape, np.float32) for shape in ((B, nb_, 3), (B, nb_, 3), (B, nb_, 3), (B, 29), (B, 29)))
+        """(last body positions, last body velocities, body accelerations, last dq, ddq): the finite-difference
+        history derive_state advances in place (float32, CPU)."""
+        self._state_buf = StateBuffers(B, nb_, self.n_nonfoot, self.n_illegal)
         self.air_time = z(B, 2)
         self.contact_time = z(B, 2)
         self.last_air_time = z(B, 2)
@@ -150,6 +154,8 @@ class G1TagaEnv(VecEnv):
         self.delay_steps = torch.zeros(B, dtype=torch.long, device=dev)
         self.action_history = z(B, cfg.domain_rand.motor_delay_steps[1] + 1, 29)
         self.push_timer = z(B)
+        self.gait_phase = z(B)
+        """Gait-clock phase of the left leg in [0, 1) (cfg.gait_period_s; stays 0 without a clock)."""
 
         self._assign_tiles(torch.arange(B, device=dev), initial=True)
         self._setup_domain_rand()
@@ -170,6 +176,13 @@ class G1TagaEnv(VecEnv):
         self.np_force = b.bind("actuator_force")
         self.np_cam_pos, self.np_cam_mat = b.bind("cam_xpos"), b.bind("cam_xmat")
         self.np_time = b.bind("time")
+
+    def _action_scale(self) -> torch.Tensor:
+        scale = torch.full((g1.NUM_JOINTS,), self.cfg.action_scale, device=self.device)
+        if self.cfg.action_scale_by_effort:
+            kp = torch.tensor([self.cfg.robot.kp(j) for j in g1.JOINT_NAMES], dtype=torch.float32, device=self.device)
+            scale = scale * self.tau_max / kp
+        return scale
 
     def _keyframe_state(self, key: int) -> np.ndarray:
         """Keyframe ``key``'s mjSTATE_INTEGRATION vector: what batch.reset(keyframe=key) leaves in a state row."""
@@ -199,6 +212,21 @@ class G1TagaEnv(VecEnv):
         self.foot_site_ids = [site("left_foot"), site("right_foot")]
         self.np_site_xpos = self.batch.bind("site_xpos")
         self.foot_body_ids = torch.as_tensor(self.idx.feet, device=self.device)
+        cols3 = lambda names: np.stack([np.arange(s[n].start, s[n].stop) for n in names]).astype(np.int64)  # noqa: E731
+        acc_mask = np.zeros(self.model.nsensordata, np.bool_)
+        acc_mask[self._acc_sensor_cols.cpu().numpy()] = True
+        if self.model.nu != g1.NUM_JOINTS:
+            raise RuntimeError(f"the model has {self.model.nu} actuators, expected one per joint ({g1.NUM_JOINTS})")
+        self._state_ix = StateIndex(
+            qpos_j=np.asarray(self.idx.qpos_adr, np.int64), dof_j=np.asarray(self.idx.dof_adr, np.int64),
+            gyro=np.arange(s["torso_gyro"].start, s["torso_gyro"].stop), torso_quat=np.arange(s["torso_quat"].start, s["torso_quat"].stop),
+            torso_linvel=np.arange(s["torso_linvel"].start, s["torso_linvel"].stop),
+            hip_acc=cols3(["left_hip_pitch_acc", "right_hip_pitch_acc"]), foot_vel=cols3(["left_foot_linvel", "right_foot_linvel"]),
+            foot_force=cols3(["left_foot_contact", "right_foot_contact"]),
+            nonfoot=cols3([f"contact_{n}" for n in ILLEGAL_CONTACT_BODIES + OTHER_NONFOOT_BODIES]),
+            illegal=cols3([f"contact_{n}" for n in ILLEGAL_CONTACT_BODIES]), acc_mask=acc_mask,
+            foot_sites=np.asarray(self.foot_site_ids, np.int64), foot_bodies=np.asarray(self.idx.feet, np.int64),
+        )
 
     def _build_spaces(self) -> None:
         inf = np.inf
@@ -211,9 +239,6 @@ class G1TagaEnv(VecEnv):
 
     # ------------------------------------------------------------------------------ state reading
 
-    def _t(self, a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.asarray(a, dtype=np.float32)).to(self.device)
-
     def _build_state(self, advance: bool = True, reset_ids: torch.Tensor | None = None) -> MdpState:
         """Read the batched arrays once and derive every quantity the MDP terms use.
 
@@ -221,72 +246,58 @@ class G1TagaEnv(VecEnv):
         False when the state is re-read after resets within the same policy step, ``reset_ids`` the envs
         reset since physics last ran (their acceleration-stage sensors read 0, see ``_acc_sensor_cols``).
         """
-        qpos, qvel, sens = self._t(self.np_qpos), self._t(self.np_qvel), self._t(self.np_sensor)
-        if reset_ids is not None:
-            sens[reset_ids.unsqueeze(1), self._acc_sensor_cols] = 0.0
-        xpos, xquat = self._t(self.np_xpos), self._t(self.np_xquat)
         B = self.num_envs
-        q, dq = qpos[:, self.qpos_j], qvel[:, self.dof_j]
-        torso_quat = sens[:, self.s_torso_quat]
-        torso_lin_vel = heading_rotate_inverse(torso_quat, sens[:, self.s_torso_linvel])
-        pelvis_quat = qpos[:, 3:7]
-
-        foot_force = torch.stack([sens[:, s] for s in self.s_foot_force], dim=1)
-        contact = foot_force.norm(dim=-1) > self.cfg.terminations.foot_contact_force
+        reset_mask = np.zeros(B, np.bool_)
+        if reset_ids is not None:
+            reset_mask[reset_ids.cpu().numpy()] = True
+        hm = self.terrain.heightmap
+        derive_state((self.np_qpos, self.np_qvel, self.np_sensor, self.np_xpos, self.np_xquat, self.np_site_xpos, self.np_force),
+                     reset_mask, self._state_ix, hm.heights, hm.cell_size, hm.origin, self.cfg.terminations.foot_contact_force,
+                     self.dt, advance, self._hist, self._state_buf)
+        d = self._state_buf.tensors(self.device)
+        contact = d["contact"] > 0.5
         if advance:
             self._update_gait_timers(contact)
-            body_vel = (xpos - self.last_body_pos) / self.dt
-            self.body_acc = (body_vel - self.last_body_vel) / self.dt
-            self.last_body_pos, self.last_body_vel = xpos, body_vel
-            self.ddq = (dq - self.last_dq) / self.dt
-            self.last_dq = dq
-        body_vel, body_acc, ddq = self.last_body_vel, self.body_acc, self.ddq
-        hip_acc = torch.stack([(sens[:, s] + self.gravity_w) for s in self.s_hip_acc], dim=1).norm(dim=-1)
-
-        site_xpos = self._t(self.np_site_xpos)
-        foot_pos = site_xpos[:, self.foot_site_ids]
-        foot_quat = xquat[:, self.foot_body_ids]
-        # torso, pelvis and both feet in one call
-        grav = projected_gravity(torch.cat([torso_quat.unsqueeze(1), pelvis_quat.unsqueeze(1), foot_quat], dim=1))
-        pelvis_xy = qpos[:, :2]
-        # Volume sample points: every body origin and both soles; the terrain under them and the pelvis in one lookup.
-        pts = torch.cat([xpos[:, 1:], foot_pos], dim=1)
-        under = self.terrain_t.height_at(torch.cat([pts[..., :2], pelvis_xy.unsqueeze(1)], dim=1))
-        pen = under[:, :-1] - pts[..., 2]
-        ground = under[:, -1]
-        pts_speed = torch.cat([body_vel[:, 1:], body_vel[:, self.idx.feet]], dim=1).norm(dim=-1)
-
+        ddq = torch.from_numpy(self._hist[4]).to(self.device, copy=True)
+        grav, pen = d["grav"], d["pen"]
+        pelvis_pos = d["pelvis_pos"]
         state = MdpState(
             command=self.commands,
-            torso_lin_vel=torso_lin_vel,
-            torso_ang_vel=sens[:, self.s_gyro],
+            torso_lin_vel=d["torso_lin_vel"],
+            torso_ang_vel=d["torso_ang_vel"],
             torso_gravity=grav[:, 0],
             pelvis_gravity=grav[:, 1],
-            q=q, dq=dq, ddq=ddq,
-            tau=self._t(self.np_force),
+            q=d["q"], dq=d["dq"], ddq=ddq,
+            tau=d["tau"],
             action=self.actions, prev_action=self.prev_actions,
-            link_acc=body_acc[:, 1:].norm(dim=-1),
-            nonfoot_force=sens[:, self.c_nonfoot].view(B, self.n_nonfoot, 3),
-            illegal_force=sens[:, self.c_illegal].view(B, self.n_illegal, 3).norm(dim=-1),
-            foot_force=foot_force, foot_contact=contact,
+            link_acc=d["link_acc"],
+            nonfoot_force=d["nonfoot_force"],
+            illegal_force=d["illegal_force"],
+            foot_force=d["foot_force"], foot_contact=contact,
             foot_air_time=self.air_time, foot_contact_time=self.contact_time,
             foot_last_air_time=self.last_air_time, foot_last_contact_time=self.last_contact_time,
-            foot_vel=torch.stack([sens[:, s] for s in self.s_foot_vel], dim=1),
+            foot_vel=d["foot_vel"],
             foot_gravity=grav[:, 2:],
-            foot_pos=foot_pos,
-            hip_pitch_acc=hip_acc,
+            foot_pos=d["foot_pos"],
+            foot_height=-pen[:, -2:],
+            gait_phase=self._leg_phases(),
+            hip_pitch_acc=d["hip_acc"],
             flat_gate=self._flat_gate(),
-            root_height_terrain=qpos[:, 2] - ground,
-            root_height_origin=qpos[:, 2] - self.tile_origin_height,
-            out_of_bounds=self.terrain_t.out_of_bounds(pelvis_xy),
-            penetration=pen, penetration_speed=pts_speed,
+            root_height_terrain=pelvis_pos[:, 2] - d["ground"],
+            root_height_origin=pelvis_pos[:, 2] - self.tile_origin_height,
+            out_of_bounds=self.terrain_t.out_of_bounds(pelvis_pos[:, :2]),
+            penetration=pen, penetration_speed=d["pts_speed"],
             q0=self.q0, q_limits=self.q_limits, dq_max=self.dq_max, tau_max=self.tau_max,
             episode_time=self.episode_length_buf.float() * self.dt,
         )
-        self._pelvis_quat, self._pelvis_pos = pelvis_quat, qpos[:, :3]
-        self._pelvis_lin_vel_w = qvel[:, :3]
-        self._pelvis_ang_vel_w = quat_rotate(pelvis_quat, qvel[:, 3:6])
+        self._pelvis_quat, self._pelvis_pos = d["pelvis_quat"], pelvis_pos
+        self._pelvis_lin_vel_w = d["lin_vel_w"]
+        self._pelvis_ang_vel_w = d["ang_vel_w"]
         return state
+
+    def _leg_phases(self) -> torch.Tensor:
+        """(B, 2) phase of the left and the right leg; the right runs half a period behind."""
+        return torch.stack([self.gait_phase, torch.remainder(self.gait_phase + 0.5, 1.0)], dim=1)
 
     def _update_gait_timers(self, contact: torch.Tensor) -> None:
         dt = self.dt
@@ -312,6 +323,23 @@ class G1TagaEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self._obs
 
+    def set_commands(self, commands: torch.Tensor) -> None:
+        """Fix every env's (v_x, v_y, yaw rate) command for its current episode (evaluation protocols).
+
+        Only right after construction or a reset of every env (no physics step since): the observation is
+        rebuilt with the new command in every history frame. Later resets sample commands as configured.
+        """
+        commands = torch.as_tensor(commands, dtype=torch.float32, device=self.device)
+        if commands.shape != (self.num_envs, 3):
+            raise ValueError(f"commands must be ({self.num_envs}, 3), got {tuple(commands.shape)}")
+        if bool((self.sim_steps != 0).any()):
+            raise RuntimeError("set_commands needs fresh episodes (call it before the first step)")
+        self.commands = commands.clone()
+        self._standing = commands.abs().sum(-1) == 0
+        self._fresh = torch.ones_like(self._fresh)
+        self._state = self._build_state(advance=False, reset_ids=torch.arange(self.num_envs, device=self.device))
+        self._obs = self._compute_obs()
+
     def step(self, actions: torch.Tensor):
         # The step path's tensors are small (B x 29): torch's intra-op threads would only fight MuJoCo's
         # physics threads for the cores, so the step runs torch on one thread (restored afterwards).
@@ -331,13 +359,15 @@ class G1TagaEnv(VecEnv):
         self.prev_actions = self.actions
         self.actions = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
         applied = self._delayed(self.actions)
-        targets = self.q0 + self.cfg.action_scale * applied
+        targets = self.q0 + self.action_scale * applied
         self.np_ctrl[:] = targets.to("cpu", torch.float64).numpy()
         if self.cfg.domain_rand.enabled:
             self._push()
         self.batch.step(nstep=self.cfg.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
         self.episode_length_buf += 1
         self.sim_steps += 1
+        if self.cfg.gait_period_s > 0:
+            self.gait_phase = torch.remainder(self.gait_phase + self.dt / self.cfg.gait_period_s, 1.0)
 
         unstable = self._unstable()
         self._start_depth(self._depth_clock_tick() & ~unstable)
@@ -345,10 +375,12 @@ class G1TagaEnv(VecEnv):
 
         # The step is scored against the command the policy observed when it acted; heading control then
         # updates the yaw command for the next observation (a new tensor: s.command keeps the observed one).
-        terms_rew = torch.stack([REWARD_TABLE[k].func(s, self.cfg.rewards) for k in self.active_terms])
+        terms_rew = torch.stack([f(s, self.cfg.rewards) for f in self._term_funcs])
         terms_rew *= self._term_scale[:, None]
         self._episode_sums += terms_rew
         rew = terms_rew.sum(dim=0)
+        if self.cfg.only_positive_rewards:
+            rew = rew.clamp(min=0.0)
         terms = {k: f(s, self.cfg.terminations) for k, f in TERMINATION_TABLE.items()}
         time_outs = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         failed = unstable.clone()
@@ -501,16 +533,19 @@ class G1TagaEnv(VecEnv):
         self.last_air_time[ids] = 0.0
         self.last_contact_time[ids] = 0.0
         self.last_contact[ids] = False
+        gait_phase = self.gait_phase.clone()
+        gait_phase[ids] = 0.0
+        self.gait_phase = gait_phase
         # A reset renders a fresh frame, then the camera runs at a random phase of its frame period (cameras are
         # not synchronised to the episode): every step then renders ~60 % of the envs, which the worker thread
         # overlaps with the reward pass, rather than all envs on 3 steps of 5 and none on the other 2.
         self.depth_clock[ids] = (torch.rand(n, generator=self.rng) * self.depth_period).to(dev)
-        xpos = self._t(self.np_xpos[np_ids])
-        self.last_body_pos[ids] = xpos
-        self.last_body_vel[ids] = 0.0
-        self.body_acc[ids] = 0.0
-        self.ddq[ids] = 0.0
-        self.last_dq[ids] = self._t(self.np_qvel[np_ids])[:, self.dof_j]
+        last_pos, last_vel, body_acc, last_dq, ddq = self._hist
+        last_pos[np_ids] = self.np_xpos[np_ids]
+        last_vel[np_ids] = 0.0
+        body_acc[np_ids] = 0.0
+        ddq[np_ids] = 0.0
+        last_dq[np_ids] = self.np_qvel[np_ids][:, self.idx.dof_adr]
         # proprio_hist is not cleared here: the last observation handed out is a view of it (rsl-rl still holds
         # it); _compute_obs builds a new history and fills the reset envs' rows with their first frame.
         self._fresh[ids] = True
@@ -669,6 +704,9 @@ class G1TagaEnv(VecEnv):
         )
         obs = {"proprio": hist.reshape(self.num_envs, -1), "height_scan": scan, "privileged": priv,
                "amp": self._amp_obs() if amp is None else amp}
+        if self.cfg.gait_period_s > 0:
+            phase = 2.0 * math.pi * self._leg_phases()
+            obs["gait"] = torch.cat([torch.sin(phase), torch.cos(phase)], dim=-1)
         self._join_depth()  # the other groups were built while the worker rendered
         if self.depth_cam is not None:
             obs["depth"] = self.depth_buf

@@ -72,8 +72,28 @@ class SceneTerrain:
                 origin_h[r, c] = walk.min() if walk.size else tile.min()
         self.origin_height = origin_h
 
+    @property
+    def is_level(self) -> bool:
+        """True when the whole heightmap is one height (the flat terrain)."""
+        h = self.heightmap.heights
+        return bool(h.size) and float(h.max()) == float(h.min())
+
     def add_to_spec(self, spec: mujoco.MjSpec) -> list[str]:
+        """Add the terrain's collision geoms: hfields cut from the heightmap, or one plane where it is level.
+
+        A level heightmap collides as a MuJoCo plane at its height: the same surface, and sphere-plane contacts
+        cost a fraction of sphere-hfield ones (the robot's feet are spheres; contacts were ~70 % of physics
+        time on the flat hfield, docs/results.md).
+        """
         hm = self.heightmap
+        if self.is_level:
+            x0, x1, y0, y1 = hm.extent
+            geom = spec.worldbody.add_geom(
+                name="terrain_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                pos=[0.5 * (x0 + x1), 0.5 * (y0 + y1), float(hm.heights[0, 0])],
+                size=[0.5 * (x1 - x0), 0.5 * (y1 - y0), 0.1], contype=TERRAIN_CONTYPE, conaffinity=ROBOT_CONTYPE,
+            )
+            return [geom.name]
         return add_heightmap_hfields(
             spec, hm.heights, hm.cell_size, hm.origin, HFIELD_TILE_CELLS, samples_per_cell=HFIELD_SAMPLES_PER_CELL,
             geom_kwargs={"contype": TERRAIN_CONTYPE, "conaffinity": ROBOT_CONTYPE},

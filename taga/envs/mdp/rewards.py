@@ -53,6 +53,10 @@ class RewardParams:
     """Stand still: allowance b on ||q - q0||_1 [rad] before the penalty starts."""
     penetration_eps: float = 0.1
     """Volume penetration: epsilon added to the point speed [m/s]."""
+    stance_fraction: float = 0.55
+    """Gait clock (baseline terms): a leg is scheduled in stance while its phase is below this."""
+    swing_height: float = 0.08
+    """Gait clock (baseline terms): target sole height of a swing foot above the terrain [m]."""
 
 
 Term = Callable[[MdpState, RewardParams], torch.Tensor]
@@ -253,6 +257,36 @@ REWARD_TABLE: dict[str, RewardTerm] = {
     "volume_penetration": RewardTerm(volume_penetration, 0.0,     -1.0),
     "stand_still":        RewardTerm(stand_still,        0.0,     -0.3),
 }
+
+
+# ---- Blind-baseline terms (not in the paper: the g1_mlp recipe's gait clock) -------------------------------
+
+def gait_contact(s: MdpState, p: RewardParams) -> torch.Tensor:
+    """Number of feet (0-2) whose contact matches the gait clock's schedule: stance while phase < stance_fraction."""
+    scheduled = s.gait_phase < p.stance_fraction
+    return (s.foot_contact == scheduled).float().sum(-1)
+
+
+def swing_height(s: MdpState, p: RewardParams) -> torch.Tensor:
+    """Sum over the feet in the air of (sole height above the terrain - target)^2 [m^2]."""
+    air = (~s.foot_contact).float()
+    return (air * (s.foot_height - p.swing_height).square()).sum(-1)
+
+
+BASELINE_TERMS: dict[str, Term] = {
+    "gait_contact": gait_contact,
+    "swing_height": swing_height,
+}
+"""Terms only the blind baseline's recipe weights (tasks.G1_MLP_REWARD_WEIGHTS); the paper's table stays as printed."""
+
+
+def term_function(name: str) -> Term:
+    """The function of a reward term of the paper's table or of the baseline terms."""
+    if name in REWARD_TABLE:
+        return REWARD_TABLE[name].func
+    if name in BASELINE_TERMS:
+        return BASELINE_TERMS[name]
+    raise KeyError(f"unknown reward term '{name}'; known: {sorted(REWARD_TABLE) + sorted(BASELINE_TERMS)}")
 
 
 def reward_weights(stage: int) -> dict[str, float]:

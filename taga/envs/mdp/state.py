@@ -63,6 +63,10 @@ class MdpState:
     """(B, 2, 3) gravity direction in each foot's frame."""
     foot_pos: torch.Tensor
     """(B, 2, 3) sole site positions, world frame [m]."""
+    foot_height: torch.Tensor
+    """(B, 2) sole height above the terrain under it [m]."""
+    gait_phase: torch.Tensor
+    """(B, 2) gait-clock phase of each leg (left, right) in [0, 1) (all 0 without a clock)."""
     hip_pitch_acc: torch.Tensor
     """(B, 2) norm of each hip-pitch link's linear acceleration, gravity removed [m/s^2]."""
     # Terrain

@@ -1,0 +1,137 @@
+"""The blind baseline's recipe pieces: per-joint action scale, gait clock, positive-reward clip, level terrain as a
+plane, --set overrides, fixed commands and the flat-ground evaluation protocol."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import pytest
+import torch
+
+from taga.common import g1
+from taga.envs.g1_env import G1TagaEnv
+from taga.evaluation import FLAT_COLUMNS, FlatEvalCfg, evaluate_flat
+from taga.tasks import apply_setting, get_task
+
+
+def _env(num_envs=4, **kw):
+    task = get_task("g1_mlp", **kw)
+    return G1TagaEnv(task.env, num_envs=num_envs, seed=0)
+
+
+def test_action_scale_by_effort_is_quarter_effort_over_stiffness():
+    env = _env()
+    try:
+        robot = env.cfg.robot
+        for j, name in enumerate(g1.JOINT_NAMES):
+            assert math.isclose(float(env.action_scale[j]), 0.25 * float(env.tau_max[j]) / robot.kp(name), rel_tol=1e-5)
+        # the targets the PD receives follow that scale
+        a = torch.zeros(4, 29)
+        a[:, 3] = 1.0  # left knee
+        env.step(a)
+        assert math.isclose(float(env.np_ctrl[0, 3] - env.q0[3]), float(env.action_scale[3]), rel_tol=1e-5)
+    finally:
+        env.close()
+    paper = _env(paper=True)
+    try:
+        assert torch.allclose(paper.action_scale, torch.full((29,), 0.25))
+        assert "gait" not in paper.get_observations().keys()
+    finally:
+        paper.close()
+
+
+def test_gait_clock_advances_and_restarts_at_reset():
+    env = _env()
+    try:
+        period = env.cfg.gait_period_s
+        assert period > 0
+        for _ in range(10):
+            obs, *_ = env.step(torch.zeros(4, 29))
+        expect = torch.remainder(torch.tensor(10 * env.dt / period), 1.0)
+        live = env.sim_steps == 10
+        assert bool(live.any())
+        assert torch.allclose(env.gait_phase[live], expect.expand(int(live.sum())))
+        phase = 2 * math.pi * torch.stack([env.gait_phase, torch.remainder(env.gait_phase + 0.5, 1.0)], dim=1)
+        assert torch.allclose(obs["gait"], torch.cat([phase.sin(), phase.cos()], dim=1), atol=1e-6)
+        env._reset_envs(torch.tensor([0]))
+        assert float(env.gait_phase[0]) == 0.0
+    finally:
+        env.close()
+
+
+def test_only_positive_rewards_clips_the_step_reward():
+    task = get_task("g1_mlp")
+    task.env.reward_weights = {"alive": 1.0, "action_rate": -100.0}
+    env = G1TagaEnv(task.env, num_envs=4, seed=0)
+    try:
+        _, rew, *_ = env.step(torch.ones(4, 29) * 3.0)  # a large action change: the summed reward is negative ...
+        assert torch.equal(rew, torch.zeros(4))  # ... and clipped at 0
+        env.cfg.only_positive_rewards = False
+        _, rew, *_ = env.step(-torch.ones(4, 29) * 3.0)
+        assert bool((rew < 0).all())
+    finally:
+        env.close()
+
+
+def test_level_terrain_collides_as_a_plane_and_others_as_hfields():
+    env = _env()
+    try:
+        types = set(env.model.geom_type[env.model.geom_contype == 1].tolist())
+        assert types == {int(mujoco.mjtGeom.mjGEOM_PLANE)} and env.model.nhfield == 0
+        # the robot stands on it: feet in contact at the keyframe height after a few steps
+        for _ in range(5):
+            env.step(torch.zeros(4, 29))
+        assert bool(env._state.foot_contact.all())
+    finally:
+        env.close()
+    grid = get_task("g1_mlp")
+    grid.env.terrain.kind, grid.env.terrain.num_rows, grid.env.terrain.num_cols = "grid", 2, 4
+    env = G1TagaEnv(grid.env, num_envs=2, seed=0)
+    try:
+        assert env.model.nhfield > 0
+    finally:
+        env.close()
+
+
+def test_set_overrides_reach_every_section_and_reject_unknown_names():
+    task = get_task("g1_mlp")
+    apply_setting(task, "env.rewards.sigma_v=0.25")
+    apply_setting(task, "reward.alive=0.5")
+    apply_setting(task, "alg.num_mini_batches=8")
+    apply_setting(task, "actor.distribution_cfg.init_std=0.7")
+    apply_setting(task, "train.num_steps_per_env=48")
+    assert task.env.rewards.sigma_v == 0.25 and task.env.reward_weights["alive"] == 0.5
+    assert task.train["algorithm"]["num_mini_batches"] == 8
+    assert task.train["actor"]["distribution_cfg"]["init_std"] == 0.7 and task.train["num_steps_per_env"] == 48
+    for bad in ("env.rewards.nope=1", "reward.nope=1", "alg.nope=1", "nope.x=1", "alive=1"):
+        with pytest.raises((KeyError, ValueError)):
+            apply_setting(task, bad)
+
+
+def test_set_commands_rebuilds_the_observation_and_refuses_after_a_step():
+    env = _env()
+    try:
+        cmds = torch.tensor([[0.5, 0.0, 0.2], [0.0, 0.0, 0.0], [1.0, 0.1, -0.3], [0.25, 0.0, 0.0]])
+        env.set_commands(cmds)
+        frames = env.get_observations()["proprio"].view(4, 5, -1)
+        from taga.common import layout
+
+        assert torch.equal(frames[:, :, layout.COMMAND], cmds.unsqueeze(1).expand(4, 5, 3))
+        env.step(torch.zeros(4, 29))
+        with pytest.raises(RuntimeError):
+            env.set_commands(cmds)
+    finally:
+        env.close()
+
+
+def test_flat_evaluation_measures_a_falling_policy_as_failing():
+    """Zero actions: the robot falls within ~1 s (DESIGN.md), so no episode survives and no error is measured
+    after the 2 s settling time; the table has one row per command plus 'all'."""
+    task = get_task("g1_mlp")
+    cfg = FlatEvalCfg(vx=(0.0, 0.5), yaw=(0.0,), trials=2, episode_s=3.0)
+    rows = evaluate_flat(task, lambda obs: torch.zeros(obs.batch_size[0], 29), cfg)
+    assert [r["vx_cmd"] for r in rows] == [0.0, 0.5, "all"]
+    assert all(set(r) == set(FLAT_COLUMNS) for r in rows)
+    assert all(r["survival"] == 0.0 for r in rows)
+    assert all(r["double_frac"] > 0.5 for r in rows)  # it stands on both feet until it tips over
