@@ -5,6 +5,7 @@ Figures (env-steps/s, one env-step = one 20 ms policy step = 4 physics substeps)
 * thread-pool mj_step: a plain Python ThreadPoolExecutor over per-env MjData (the reference loop);
 * physics-only: the env's own batched stepping (``mujoco.batch.Batch.step``), nothing else;
 * full env: ``env.step`` without depth (proprio, scan, rewards, terminations, resets);
+* the g1_mlp training loop (collection + PPO update) in samples/s, against physics-only on the same env;
 * full env with sensors: height scan every step and depth ray-marched at 30 Hz, on the terrain grid.
 
 Same states: each window times ``steps`` full env steps while recording every simulation's complete
@@ -139,11 +140,33 @@ def warm_env(task_name: str, num_envs: int, **env_overrides) -> G1TagaEnv:
     return env
 
 
+def measure_training(num_envs: int, iterations: int) -> dict:
+    """g1_mlp's real training loop (collection + update, CPU defaults) against physics-only stepping of the same
+    env in the same process: samples/s of ``iterations`` PPO iterations after one warm-up iteration, and
+    physics-only env-steps/s replaying the states the last iteration stepped."""
+    from taga.runner import TagaRunner  # noqa: PLC0415
+
+    task = get_task("g1_mlp")
+    env = G1TagaEnv(task.env, num_envs=num_envs)
+    runner = TagaRunner(env, task.train, log_dir=None, device="cpu", meta={"task": "g1_mlp"})
+    runner.learn(num_learning_iterations=1, init_at_random_ep_len=True)
+    samples = num_envs * task.train["num_steps_per_env"] * iterations
+    with StateRecorder(env) as rec:
+        t = time.perf_counter()
+        runner.learn(num_learning_iterations=iterations)
+        train_s = time.perf_counter() - t
+    states = rec.states[-task.train["num_steps_per_env"]:]
+    phys = num_envs * len(states) / time_physics(env, states)
+    return {"train": samples / train_s, "physics": phys, "inside": rec.inside / train_s}
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--num_envs", type=int, default=64)
     p.add_argument("--windows", type=int, default=7)
     p.add_argument("--steps", type=int, default=25)
+    p.add_argument("--train_envs", type=int, default=256, help="env count of the training-loop line (g1_mlp's CPU default)")
+    p.add_argument("--train_iterations", type=int, default=5)
     args = p.parse_args()
     print(f"cores: {os.cpu_count()}, envs: {args.num_envs}, torch threads: {torch.get_num_threads()}")
 
@@ -155,6 +178,10 @@ def main() -> None:
     print(f"full env, no depth            {r['full']:9.0f} env-steps/s   full/physics = {r['ratio']:.3f}   "
           f"(time inside batch.step: {r['inside']:.3f} of the full step)")
     del env
+
+    r = measure_training(args.train_envs, args.train_iterations)
+    print(f"g1_mlp training loop ({args.train_envs} envs)  {r['train']:7.0f} samples/s   physics-only {r['physics']:7.0f} "
+          f"env-steps/s   training/physics = {r['train'] / r['physics']:.3f}   (time inside batch.step: {r['inside']:.3f})")
 
     env = warm_env("g1_taga", args.num_envs, observations__depth_sees_hfield=False)  # depth on the ideal cells
     r = measure(env, args.windows, args.steps, with_threadpool=False)

@@ -121,12 +121,12 @@ def _train_dict(ppo: PpoCfg, stage: int, actor: dict, critic: dict, algorithm_cl
 
 G1_MLP_REWARD_WEIGHTS: dict[str, float] = {
     # task
-    "alive": 1.0,
-    "track_lin_vel": 1.5,
-    "track_yaw_vel": 0.75,
+    "alive": 0.5,
+    "track_lin_vel": 2.0,
+    "track_yaw_vel": 1.0,
     # gait clock (baseline terms)
-    "gait_contact": 0.3,
-    "swing_height": -20.0,
+    "gait_contact": 0.5,
+    "swing_clearance": 1.0,
     # posture and joints
     "torso_ang_vel": -0.05,
     "pelvis_orientation": -1.0,
@@ -142,8 +142,8 @@ G1_MLP_REWARD_WEIGHTS: dict[str, float] = {
 }
 """The blind baseline's reward (ours: the paper's model is TAGA, and its table under a 3.0 alive bonus makes
 standing still the optimum at a CPU budget, docs/results.md). A small alive bonus, velocity tracking, a gait
-clock that pays each foot whose contact matches its schedule and penalises swing feet off a 8 cm sole height,
-and light regularisers."""
+clock that pays each foot whose contact matches its schedule and each foot scheduled in swing for lifting
+toward an 8 cm sole height, and light regularisers."""
 
 
 G1_MLP_CPU_NUM_ENVS = 256

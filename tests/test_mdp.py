@@ -238,3 +238,10 @@ def test_gait_clock_terms():
     assert R.term_function("gait_contact") is R.gait_contact and R.term_function("alive") is R.alive
     with pytest.raises(KeyError):
         R.term_function("nope")
+
+
+def test_swing_clearance_pays_scheduled_swing_feet_up_to_the_target():
+    phase = torch.tensor([[0.2, 0.7], [0.6, 0.1]])  # env 0: right foot in swing; env 1: left foot in swing
+    height = torch.tensor([[0.05, 0.04], [0.2, 0.3]])
+    s = make_state(B=2, gait_phase=phase, foot_height=height)
+    assert torch.allclose(R.swing_clearance(s, P), torch.tensor([0.04 / 0.08, 1.0]))

@@ -273,9 +273,17 @@ def swing_height(s: MdpState, p: RewardParams) -> torch.Tensor:
     return (air * (s.foot_height - p.swing_height).square()).sum(-1)
 
 
+def swing_clearance(s: MdpState, p: RewardParams) -> torch.Tensor:
+    """Sum over the feet scheduled in swing of their sole height above the terrain as a fraction of the target
+    height, capped at 1: a dense pull to lift each foot when its clock says so."""
+    swing = (s.gait_phase >= p.stance_fraction).float()
+    return (swing * (s.foot_height / p.swing_height).clamp(0.0, 1.0)).sum(-1)
+
+
 BASELINE_TERMS: dict[str, Term] = {
     "gait_contact": gait_contact,
     "swing_height": swing_height,
+    "swing_clearance": swing_clearance,
 }
 """Terms only the blind baseline's recipe weights (tasks.G1_MLP_REWARD_WEIGHTS); the paper's table stays as printed."""
 
