@@ -4,8 +4,9 @@
     python evaluate.py --checkpoint checkpoints/g1_mlp_flat.pt --protocol flat [--trials 10] [--csv flat.csv]
 
 The flat protocol runs every command of a (v_x, yaw rate) grid for --trials episodes of 20 s and prints, per
-command, the survival rate, the mean |v - c| per axis, the mean swing (air) time of each foot, the stepping rate
-and the time fractions with no / both feet down (taga.evaluation.FLAT_COLUMNS).
+command, the survival rate, the tracking errors |mean v - c| of each episode's mean velocity and the per-step
+mean |v - c|, the mean speed and yaw rate, the mean swing (air) time of each foot, the stepping rate and the
+time fractions with no / both feet down (taga.evaluation.FLAT_COLUMNS).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 
 import torch
 
@@ -24,6 +26,8 @@ import terrains
 
 
 def load_policy(checkpoint: str):
+    if not os.path.isfile(checkpoint):
+        raise SystemExit(f"checkpoint not found: {checkpoint}")
     ckpt = torch.load(checkpoint, weights_only=True, map_location="cpu")
     factory = lambda: task_for_checkpoint(ckpt)  # noqa: E731
     task = factory()
@@ -65,8 +69,8 @@ def main(argv=None) -> None:
 
 
 def print_flat(rows: list[dict]) -> None:
-    head = ["vx_cmd", "yaw_cmd", "trials", "survival", "vx_err", "vy_err", "yaw_err", "vx_mean", "air_L", "air_R",
-            "steps/s", "flight", "double"]
+    head = ["vx_cmd", "yaw_cmd", "trials", "survival", "vx_err", "vy_err", "yaw_err", "vx_err_s", "yaw_err_s",
+            "vx_mean", "yaw_mean", "air_L", "air_R", "steps/s", "flight", "double"]
     print("".join(f"{h:>9}" for h in head))
     for r in rows:
         vals = [r[c] for c in FLAT_COLUMNS]

@@ -86,11 +86,13 @@ class FlatEvalCfg:
     """Seed of the initial-state noise."""
 
 
-FLAT_COLUMNS = ("vx_cmd", "yaw_cmd", "trials", "survival", "vx_err", "vy_err", "yaw_err", "vx_mean",
-                "air_time_left", "air_time_right", "steps_per_s", "flight_frac", "double_frac")
-"""Columns of a flat-evaluation row: the command, the fraction of episodes that lasted, mean |v - c| per axis
-(heading frame, after settle_s, over surviving steps) and the mean forward speed, mean duration of completed
-swings per foot [s], touchdowns per second (both feet), and the fractions of time with no / both feet down."""
+FLAT_COLUMNS = ("vx_cmd", "yaw_cmd", "trials", "survival", "vx_err", "vy_err", "yaw_err", "vx_err_step", "yaw_err_step",
+                "vx_mean", "yaw_mean", "air_time_left", "air_time_right", "steps_per_s", "flight_frac", "double_frac")
+"""Columns of a flat-evaluation row: the command; the fraction of episodes that lasted; the tracking errors
+|mean v - c| of each episode's mean velocity per axis (heading frame, after settle_s, over its live steps: what
+the robot walks, over whole gait cycles); the per-step mean |v - c| of v_x and the yaw rate (which also counts
+the within-step sway of the torso); the mean forward speed and yaw rate; the mean duration of completed swings
+per foot [s]; touchdowns per second (both feet); and the fractions of time with no / both feet down."""
 
 
 def evaluate_flat(task: TaskCfg, policy, cfg: FlatEvalCfg, device: str = "cpu") -> list[dict]:
@@ -108,7 +110,7 @@ def evaluate_flat(task: TaskCfg, policy, cfg: FlatEvalCfg, device: str = "cpu") 
         obs = env.get_observations()
         running = torch.ones(n, dtype=torch.bool)
         survived = torch.zeros(n, dtype=torch.bool)
-        err_sum, vx_sum, cnt = torch.zeros(n, 3), torch.zeros(n), torch.zeros(n)
+        err_sum, v_sum, cnt = torch.zeros(n, 3), torch.zeros(n, 3), torch.zeros(n)
         air_sum, air_cnt = torch.zeros(n, 2), torch.zeros(n, 2)
         flight, double, steps = torch.zeros(n), torch.zeros(n), torch.zeros(n)
         contact = env._state.foot_contact.cpu().clone()
@@ -130,7 +132,7 @@ def evaluate_flat(task: TaskCfg, policy, cfg: FlatEvalCfg, device: str = "cpu") 
                 if t >= settle:
                     v = torch.cat([s.torso_lin_vel[:, :2], s.torso_ang_vel[:, 2:3]], dim=-1).cpu()
                     err_sum += (v - cmds).abs() * live.unsqueeze(1)
-                    vx_sum += v[:, 0] * live
+                    v_sum += v * live.unsqueeze(1)
                     cnt += live.float()
                 survived |= running & done & extras["time_outs"].cpu()
                 running &= ~done
@@ -142,8 +144,9 @@ def evaluate_flat(task: TaskCfg, policy, cfg: FlatEvalCfg, device: str = "cpu") 
     dur = steps.clamp(min=1) * env.dt
     per_env = {
         "survival": survived.float(),
-        "err": err_sum / cnt.clamp(min=1).unsqueeze(1),
-        "vx_mean": vx_sum / cnt.clamp(min=1),
+        "err_step": err_sum / cnt.clamp(min=1).unsqueeze(1),
+        "v_mean": v_sum / cnt.clamp(min=1).unsqueeze(1),
+        "err": (v_sum / cnt.clamp(min=1).unsqueeze(1) - cmds).abs(),
         "air": air_sum / air_cnt.clamp(min=1),
         "steps_per_s": air_cnt.sum(-1) / dur,
         "flight": flight / steps.clamp(min=1),
@@ -165,7 +168,8 @@ def _flat_row(vx, w, e: dict, sl: slice) -> dict:
         "vx_cmd": vx, "yaw_cmd": w, "trials": int(e["survival"][sl].numel()),
         "survival": float(e["survival"][sl].mean()),
         "vx_err": m(e["err"][:, 0]), "vy_err": m(e["err"][:, 1]), "yaw_err": m(e["err"][:, 2]),
-        "vx_mean": m(e["vx_mean"]),
+        "vx_err_step": m(e["err_step"][:, 0]), "yaw_err_step": m(e["err_step"][:, 2]),
+        "vx_mean": m(e["v_mean"][:, 0]), "yaw_mean": m(e["v_mean"][:, 2]),
         "air_time_left": m(e["air"][:, 0]), "air_time_right": m(e["air"][:, 1]),
         "steps_per_s": float(e["steps_per_s"][sl].mean()),
         "flight_frac": float(e["flight"][sl].mean()), "double_frac": float(e["double"][sl].mean()),

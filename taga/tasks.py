@@ -150,6 +150,9 @@ G1_MLP_CPU_NUM_ENVS = 256
 """g1_mlp's CPU env count: at 256 envs physics is ~90 % of an env step on 2 cores (docs/results.md)."""
 G1_MLP_CPU_ITERATIONS = 1500
 """g1_mlp's CPU iterations (9.2 M samples at 256 envs)."""
+G1_MLP_GAIT_SWING_AMPLITUDE = 0.25
+"""Gait prior of the blind baseline [rad]: without it every recipe measured converged to standing still
+(docs/results.md); with it the robot steps from the first iteration and learns balance and speed while stepping."""
 G1_MLP_GAIT_PERIOD_S = 0.8
 """Gait-clock period of the blind baseline [s] (stance 55 %: a swing of 0.36 s)."""
 
@@ -166,6 +169,7 @@ def g1_mlp(stage: int = 1, paper: bool = False) -> TaskCfg:
     if not paper:
         env.reward_weights = dict(G1_MLP_REWARD_WEIGHTS)
         env.gait_period_s = G1_MLP_GAIT_PERIOD_S
+        env.gait_swing_amplitude = G1_MLP_GAIT_SWING_AMPLITUDE
         env.action_scale_by_effort = True
         env.only_positive_rewards = True
     mlp = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}

@@ -135,3 +135,27 @@ def test_flat_evaluation_measures_a_falling_policy_as_failing():
     assert all(set(r) == set(FLAT_COLUMNS) for r in rows)
     assert all(r["survival"] == 0.0 for r in rows)
     assert all(r["double_frac"] > 0.5 for r in rows)  # it stands on both feet until it tips over
+
+
+def test_gait_prior_bends_the_swing_leg_and_leaves_the_stance_leg():
+    env = _env(num_envs=3)
+    try:
+        A, stance = env.cfg.gait_swing_amplitude, env.cfg.rewards.stance_fraction
+        assert A > 0
+        # left in mid-swing, left in stance (right then in mid-swing... of its own phase), left at swing start
+        mid = stance + 0.5 * (1 - stance)
+        env.gait_phase = torch.tensor([mid, mid - 0.5, stance])
+        prior = env._gait_prior()
+        hip, knee, ankle = 0, 3, 4
+        torch.testing.assert_close(prior[0, [hip, knee, ankle]], torch.tensor([-A, 2 * A, -A]))
+        assert torch.equal(prior[0, 6:12], torch.zeros(6))  # the right leg is in stance at that phase
+        torch.testing.assert_close(prior[1, [6, 9, 10]], torch.tensor([-A, 2 * A, -A]))  # ... and here in mid-swing
+        assert torch.equal(prior[1, :6], torch.zeros(6))
+        assert prior[2].abs().max() < 1e-6  # swing starts from zero offset
+        assert torch.equal(prior[:, 12:], torch.zeros(3, 17))  # waist and arms untouched
+        # the targets the PD receives carry it
+        env.gait_phase = torch.full((3,), mid)
+        env.step(torch.zeros(3, 29))
+        assert abs(float(env.np_ctrl[0, knee] - env.q0[knee]) - 2 * A) < 1e-5
+    finally:
+        env.close()

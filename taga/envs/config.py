@@ -141,6 +141,11 @@ class EnvCfg:
     only_positive_rewards: bool = False
     """Clip each step's summed reward at 0 (legged_gym's only_positive_rewards): with penalties larger than the
     positive terms, a negative step reward pays the policy to end its episode early (measured, docs/results.md)."""
+    gait_swing_amplitude: float = 0.0
+    """Gait prior [rad] (with the gait clock): each leg in its scheduled swing gets joint-target offsets hip pitch
+    -A s, knee +2A s, ankle pitch -A s with s = sin(pi (phase - stance) / (1 - stance)), a periodic stepping
+    reference the policy's action adds to (as in policies modulating trajectory generators); 0.25 rad lifts the
+    sole ~7 cm. 0 turns it off."""
     gait_period_s: float = 0.0
     """Gait clock (the blind baseline's recipe, not in the paper): with a period > 0 the env keeps a phase per env
     advancing by dt / period each step (the right leg half a period behind the left), hands out sin / cos of each

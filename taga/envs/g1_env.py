@@ -295,6 +295,22 @@ class G1TagaEnv(VecEnv):
         self._pelvis_ang_vel_w = d["ang_vel_w"]
         return state
 
+    _PRIOR_JOINTS = ((0, 3, 4), (6, 9, 10))
+    """(hip pitch, knee, ankle pitch) of the left and the right leg in g1.JOINT_NAMES order."""
+
+    def _gait_prior(self) -> torch.Tensor:
+        """(B, 29) joint-target offsets of the gait prior at the current clock phase (cfg.gait_swing_amplitude)."""
+        stance = self.cfg.rewards.stance_fraction
+        phase = self._leg_phases()
+        bump = torch.sin(math.pi * ((phase - stance) / (1.0 - stance)).clamp(0.0, 1.0)) * (phase >= stance)
+        a = self.cfg.gait_swing_amplitude * bump
+        out = torch.zeros(self.num_envs, g1.NUM_JOINTS, device=self.device)
+        for leg, (hip, knee, ankle) in enumerate(self._PRIOR_JOINTS):
+            out[:, hip] = -a[:, leg]
+            out[:, knee] = 2.0 * a[:, leg]
+            out[:, ankle] = -a[:, leg]
+        return out
+
     def _leg_phases(self) -> torch.Tensor:
         """(B, 2) phase of the left and the right leg; the right runs half a period behind."""
         return torch.stack([self.gait_phase, torch.remainder(self.gait_phase + 0.5, 1.0)], dim=1)
@@ -360,6 +376,8 @@ class G1TagaEnv(VecEnv):
         self.actions = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
         applied = self._delayed(self.actions)
         targets = self.q0 + self.action_scale * applied
+        if self.cfg.gait_swing_amplitude > 0 and self.cfg.gait_period_s > 0:
+            targets = targets + self._gait_prior()
         self.np_ctrl[:] = targets.to("cpu", torch.float64).numpy()
         if self.cfg.domain_rand.enabled:
             self._push()
