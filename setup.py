@@ -25,5 +25,5 @@ setup(
         "onnxruntime>=1.18",
         "onnxscript>=0.1",
     ],
-    extras_require={"test": ["pytest>=7"]},
+    extras_require={"test": ["pytest>=7"], "plots": ["matplotlib>=3.7"]},
 )

@@ -20,6 +20,7 @@ COLUMNS = {
     "episode_length": "Train/mean_episode_length",
     "reward": "Train/mean_reward",
     "track_lin_vel": "Episode_Reward/track_lin_vel",
+    "track_yaw_vel": "Episode_Reward/track_yaw_vel",
     "gait_contact": "Episode_Reward/gait_contact",
     "time_out": "Episode_Termination/time_out",
     "learning_rate": "Loss/learning_rate",
@@ -28,6 +29,8 @@ COLUMNS = {
     "kl_first": "Loss/kl_first",
     "kl_mean": "Loss/kl_mean",
     "kl_max": "Loss/kl_max",
+    "kl_last": "Loss/kl_last",
+    "update_fraction": "Loss/update_fraction",
     "action_std": "Policy/mean_std",
 }
 """CSV column -> TensorBoard tag (missing tags are left empty)."""
@@ -69,7 +72,8 @@ def plot(runs: dict[str, list[dict]], out: str, samples_per_it: dict[str, int]) 
     import matplotlib.pyplot as plt
 
     panels = [("episode_length", "mean episode length [steps]"), ("reward", "mean episode reward"),
-              ("track_lin_vel", "track_lin_vel [reward/s]"), ("lr_max", "learning rate (max over update)")]
+              ("track_lin_vel", "track_lin_vel [reward/s]"), ("track_yaw_vel", "track_yaw_vel [reward/s]"),
+              ("lr_max", "learning rate (max over update)")]
     fig, axes = plt.subplots(len(panels), 2, figsize=(11, 3.0 * len(panels)), squeeze=False)
     for i, (key, label) in enumerate(panels):
         for name, rows in runs.items():

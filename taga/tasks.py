@@ -123,7 +123,7 @@ G1_MLP_REWARD_WEIGHTS: dict[str, float] = {
     # task
     "alive": 0.5,
     "track_lin_vel": 2.0,
-    "track_yaw_vel": 1.0,
+    "track_yaw_vel": 2.0,
     # gait clock (baseline terms)
     "gait_contact": 0.5,
     "swing_clearance": 1.0,
@@ -150,6 +150,9 @@ G1_MLP_CPU_NUM_ENVS = 256
 """g1_mlp's CPU env count: at 256 envs physics is ~90 % of an env step on 2 cores (docs/results.md)."""
 G1_MLP_CPU_ITERATIONS = 1500
 """g1_mlp's CPU iterations (9.2 M samples at 256 envs)."""
+G1_MLP_SIGMA_OMEGA = 0.7
+"""Yaw-tracking kernel width of the blind baseline [rad/s] (mjlab's sqrt(0.5)): with 0.5 the torso's yaw sway
+within each step (~0.5 rad/s) saturated the kernel and the yaw command went unlearned (docs/results.md, r6)."""
 G1_MLP_GAIT_SWING_AMPLITUDE = 0.25
 """Gait prior of the blind baseline [rad]: without it every recipe measured converged to standing still
 (docs/results.md); with it the robot steps from the first iteration and learns balance and speed while stepping."""
@@ -172,6 +175,7 @@ def g1_mlp(stage: int = 1, paper: bool = False) -> TaskCfg:
         env.gait_swing_amplitude = G1_MLP_GAIT_SWING_AMPLITUDE
         env.action_scale_by_effort = True
         env.only_positive_rewards = True
+        env.rewards.sigma_omega = G1_MLP_SIGMA_OMEGA
     mlp = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}
     actor = {**mlp, "distribution_cfg": _distribution(ppo)}
     critic = dict(mlp)
