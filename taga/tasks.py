@@ -169,6 +169,8 @@ def g1_mlp(stage: int = 1, paper: bool = False) -> TaskCfg:
     ppo = PpoCfg() if paper else PpoCfg(num_mini_batches=4, entropy_coef=0.01, init_noise_std=0.5, kl_adapt="update")
     env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="flat", curriculum=True)), stage)
     env.observations.depth = False
+    env.observations.amp = False  # plain PPO: no discriminator reads the AMP descriptor
+    env.observations.height_scan = False  # blind: nothing reads the scan (it still runs on non-level terrain)
     if not paper:
         env.reward_weights = dict(G1_MLP_REWARD_WEIGHTS)
         env.gait_period_s = G1_MLP_GAIT_PERIOD_S

@@ -25,7 +25,8 @@ def model():
 
 @pytest.fixture(scope="module")
 def env():
-    return make_env("g1_mlp", 4, seed=1)
+    # g1_mlp reads neither the AMP descriptor nor the scan: both on for these tests
+    return make_env("g1_mlp", 4, seed=1, observations__amp=True, observations__height_scan=True)
 
 
 def test_urdf_comes_from_the_installed_distribution():
@@ -140,6 +141,17 @@ def test_unstable_physics_is_reset_and_counted(env):
     for k in obs.keys():
         assert torch.isfinite(obs[k]).all(), k
     assert np.isfinite(env.np_qpos).all()
+
+
+def test_amp_and_scan_groups_only_when_configured():
+    e = make_env("g1_mlp", 2, seed=0)
+    keys = set(e.get_observations().keys())
+    assert not e.cfg.observations.amp and "amp" not in keys and "height_scan" not in keys
+    _, _, _, extras = e.step(torch.zeros(2, 29))
+    assert "terminal_amp" not in extras
+    # off a level terrain the scan runs anyway (G_flat reads it)
+    g = make_env("g1_mlp", 2, seed=0, terrain__kind="grid", terrain__num_rows=2, terrain__num_cols=4)
+    assert "height_scan" in g.get_observations().keys()
 
 
 def test_terminal_amp_is_the_state_before_reset(env):

@@ -28,7 +28,7 @@ def _mirror_state(env, src: int, dst: int) -> None:
 
 
 def test_mirrored_twin_tracks_the_mirror_of_the_original():
-    env = make_env("g1_mlp", 2, seed=0)
+    env = make_env("g1_mlp", 2, seed=0, observations__amp=True, observations__height_scan=True)
     gen = torch.Generator().manual_seed(0)
     env.commands[0] = torch.tensor([0.5, 0.2, 0.3])
     env.commands[1] = g1.mirror_command(env.commands[0])
@@ -38,6 +38,8 @@ def test_mirrored_twin_tracks_the_mirror_of_the_original():
         env.step(torch.cat([a, g1.mirror_joints(a)]))
     _mirror_state(env, 0, 1)
     env.actions[1] = g1.mirror_joints(env.actions[0])
+    # the mirror of a gait clock swaps the legs: the twin's left leg runs on the original's right-leg phase
+    env.gait_phase = torch.stack([env.gait_phase[0], torch.remainder(env.gait_phase[0] + 0.5, 1.0)])
     env.batch.forward()
     for _ in range(5):
         a = 0.3 * torch.randn(1, 29, generator=gen)

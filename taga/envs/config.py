@@ -34,6 +34,11 @@ class ObservationCfg:
 
     depth: bool = True
     """Produce the depth group (the HSOnly variant turns it off to save the ray-march)."""
+    height_scan: bool = True
+    """Produce the height_scan group. False skips the scan on a level terrain (the blind baseline reads none); on
+    other terrains the scan still runs, since G_flat reads it."""
+    amp: bool = True
+    """Produce the AMP descriptor group and extras['terminal_amp'] (tasks that train no discriminator turn it off)."""
     depth_rate_hz: float = 30.0
     """Depth refresh rate; between refreshes the last image is held (policy at 50 Hz)."""
     depth_sees_hfield: bool = True

@@ -93,6 +93,10 @@ class G1TagaEnv(VecEnv):
         self.scan_offsets = self.scan_cfg.grid_offsets()
         r = np.linalg.norm(self.scan_offsets.astype(np.float64), axis=1)
         self._flat_gate_idx = torch.as_tensor(np.nonzero(r <= cfg.observations.flat_gate_radius)[0], device=dev)
+        self._level = self.terrain.is_level
+        self._ones = torch.ones(num_envs, device=dev)
+        self._scan_on = cfg.observations.height_scan or not self._level
+        """Whether the height scan runs: always unless it is switched off and the terrain is level."""
         if self._flat_gate_idx.numel() == 0:
             raise ValueError(f"flat_gate_radius {cfg.observations.flat_gate_radius} m covers no height-scan point")
         # the camera sees the surface the robot collides with: the scene's hfield, not the ideal cell walls
@@ -127,6 +131,8 @@ class G1TagaEnv(VecEnv):
         """(last body positions, last body velocities, body accelerations, last dq, ddq): the finite-difference
         history derive_state advances in place (float32, CPU)."""
         self._state_buf = StateBuffers(B, nb_, self.n_nonfoot, self.n_illegal)
+        self._state_views = self._state_buf.shared_tensors() if self.device.type == "cpu" else None
+        self._ddq_view = torch.from_numpy(self._hist[4]) if self.device.type == "cpu" else None
         self.air_time = z(B, 2)
         self.contact_time = z(B, 2)
         self.last_air_time = z(B, 2)
@@ -254,11 +260,14 @@ class G1TagaEnv(VecEnv):
         derive_state((self.np_qpos, self.np_qvel, self.np_sensor, self.np_xpos, self.np_xquat, self.np_site_xpos, self.np_force),
                      reset_mask, self._state_ix, hm.heights, hm.cell_size, hm.origin, self.cfg.terminations.foot_contact_force,
                      self.dt, advance, self._hist, self._state_buf)
-        d = self._state_buf.tensors(self.device)
+        # On the CPU the state is read through views of the kernel's buffers (made once): the next build rewrites
+        # them, and nothing reads a step's state after the next build (the observations are new tensors, the gait
+        # timers keep their own); elsewhere one copy moves it to the device.
+        d = self._state_views if self._state_views is not None else self._state_buf.tensors(self.device)
         contact = d["contact"] > 0.5
         if advance:
             self._update_gait_timers(contact)
-        ddq = torch.from_numpy(self._hist[4]).to(self.device, copy=True)
+        ddq = self._ddq_view if self._ddq_view is not None else torch.from_numpy(self._hist[4]).to(self.device)
         grav, pen = d["grav"], d["pen"]
         pelvis_pos = d["pelvis_pos"]
         state = MdpState(
@@ -329,8 +338,11 @@ class G1TagaEnv(VecEnv):
         """G_flat from the last height scan: 1 where its heights within flat_gate_radius span < flat_gate_range.
 
         The scan's x, y channels are its fixed grid offsets, so the points within the radius are fixed too
-        (``_flat_gate_idx``, chosen once); only their heights are read here.
+        (``_flat_gate_idx``, chosen once); only their heights are read here. On a level terrain every scan height
+        is the same, so G_flat is 1 without reading them.
         """
+        if self._level:
+            return self._ones
         z = self.scan_buf[:, 2].reshape(self.num_envs, -1)[:, self._flat_gate_idx]
         return ((z.amax(dim=1) - z.amin(dim=1)) < self.cfg.observations.flat_gate_range).float()
 
@@ -416,8 +428,9 @@ class G1TagaEnv(VecEnv):
         # its update, so nothing below may write into a returned tensor (tests/test_data_path.py checks it).
         extras = {"time_outs": time_outs, "unstable": unstable, "log": {}}
         reset_ids = dones.nonzero(as_tuple=False).flatten()
-        terminal_amp = self._amp_obs()
-        extras["terminal_amp"] = terminal_amp
+        terminal_amp = self._amp_obs() if self.cfg.observations.amp else None
+        if terminal_amp is not None:
+            extras["terminal_amp"] = terminal_amp
         if reset_ids.numel() > 0:
             self._log_episodes(reset_ids, terms, unstable, extras["log"])
             self._curriculum(reset_ids)
@@ -639,13 +652,14 @@ class G1TagaEnv(VecEnv):
         """
         hm, oc = self.terrain.heightmap, self.cfg.observations
         busy = self._render_job is not None
-        yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
-        drift = None
-        if oc.noise:
-            drift = ((torch.rand(self.num_envs, 2, generator=self.rng) * 2 - 1) * oc.scan_drift).numpy()
-        height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets,
-                    self._scan_cpu.numpy(), drift=drift, parallel=False if busy else None)
-        self.scan_buf = self._scan_cpu.to(self.device, copy=True)
+        if self._scan_on:
+            yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
+            drift = None
+            if oc.noise:
+                drift = ((torch.rand(self.num_envs, 2, generator=self.rng) * 2 - 1) * oc.scan_drift).numpy()
+            height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets,
+                        self._scan_cpu.numpy(), drift=drift, parallel=False if busy else None)
+            self.scan_buf = self._scan_cpu.to(self.device, copy=True)
         self._reset_frames = None
         if self.depth_cam is None or reset_ids.numel() == 0:
             return
@@ -711,7 +725,7 @@ class G1TagaEnv(VecEnv):
         s = self._state
         scan = self.scan_buf
         oc = self.cfg.observations
-        if oc.noise:
+        if oc.noise and self._scan_on:
             scan = scan.clone()
             scan[:, 2] += (torch.rand(scan[:, 2].shape, generator=self.rng) * 2 - 1) * oc.scan_noise_z
             bad = torch.rand(scan[:, 2].shape, generator=self.rng) < oc.scan_corrupt_fraction
@@ -720,8 +734,11 @@ class G1TagaEnv(VecEnv):
             [quat_rotate_inverse(self._pelvis_quat, self._pelvis_lin_vel_w), s.root_height_terrain.unsqueeze(-1), s.foot_contact.float()],
             dim=-1,
         )
-        obs = {"proprio": hist.reshape(self.num_envs, -1), "height_scan": scan, "privileged": priv,
-               "amp": self._amp_obs() if amp is None else amp}
+        obs = {"proprio": hist.reshape(self.num_envs, -1), "privileged": priv}
+        if self._scan_on:
+            obs["height_scan"] = scan
+        if oc.amp:
+            obs["amp"] = self._amp_obs() if amp is None else amp
         if self.cfg.gait_period_s > 0:
             phase = 2.0 * math.pi * self._leg_phases()
             obs["gait"] = torch.cat([torch.sin(phase), torch.cos(phase)], dim=-1)

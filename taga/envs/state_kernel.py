@@ -81,11 +81,16 @@ class StateBuffers:
         """A new tensor holding this call's outputs (one copy), as views by field name."""
         import torch
 
-        t = torch.from_numpy(self.flat).to(device, copy=True)
-        out = {}
-        for name, (start, n, shape) in self._slices.items():
-            out[name] = t[:, start:start + n].reshape(self.B, *shape)
-        return out
+        return self._views(torch.from_numpy(self.flat).to(device, copy=True))
+
+    def shared_tensors(self) -> dict:
+        """CPU tensor views of the buffers themselves (no copy): rewritten by the next ``derive_state``."""
+        import torch
+
+        return self._views(torch.from_numpy(self.flat))
+
+    def _views(self, t) -> dict:
+        return {name: t[:, start:start + n].reshape(self.B, *shape) for name, (start, n, shape) in self._slices.items()}
 
 
 @nb.njit(cache=True, fastmath=False)

@@ -121,20 +121,27 @@ def link_acc(s: MdpState, p: RewardParams) -> torch.Tensor:
     return s.link_acc.mean(-1)
 
 
-def _deviation(s: MdpState, idx: tuple[int, ...]) -> torch.Tensor:
-    return s.q[:, list(idx)] - s.q0[list(idx)]
+def _deviation(s: MdpState, idx: slice | torch.Tensor) -> torch.Tensor:
+    return s.q[:, idx] - s.q0[idx]
+
+
+_HIP = torch.tensor(HIP_JOINTS)
+# the arm and waist joints are contiguous in g1.JOINT_NAMES: slices, no gather
+_ARMS = slice(ARM_JOINTS[0], ARM_JOINTS[-1] + 1)
+_WAIST = slice(WAIST_JOINTS[0], WAIST_JOINTS[-1] + 1)
+assert tuple(range(29)[_ARMS]) == ARM_JOINTS and tuple(range(29)[_WAIST]) == WAIST_JOINTS
 
 
 def hip_deviation(s: MdpState, p: RewardParams) -> torch.Tensor:
-    return _deviation(s, HIP_JOINTS).square().sum(-1)
+    return _deviation(s, _HIP.to(s.q.device)).square().sum(-1)
 
 
 def arm_deviation(s: MdpState, p: RewardParams) -> torch.Tensor:
-    return _deviation(s, ARM_JOINTS).abs().sum(-1)
+    return _deviation(s, _ARMS).abs().sum(-1)
 
 
 def waist_deviation(s: MdpState, p: RewardParams) -> torch.Tensor:
-    return _deviation(s, WAIST_JOINTS).abs().sum(-1)
+    return _deviation(s, _WAIST).abs().sum(-1)
 
 
 def joint_pos_limit(s: MdpState, p: RewardParams) -> torch.Tensor:
