@@ -252,7 +252,7 @@ def apply_setting(task: TaskCfg, setting: str) -> None:
     """
     import ast
 
-    from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights
+    from taga.envs.mdp.rewards import reward_weights, term_function
 
     if "=" not in setting or "." not in setting.split("=", 1)[0]:
         raise ValueError(f"--set takes SECTION.PATH=VALUE, got '{setting}'")
@@ -265,8 +265,7 @@ def apply_setting(task: TaskCfg, setting: str) -> None:
     if section == "env":
         apply_overrides(task.env, {path.replace(".", "__"): value})
     elif section == "reward":
-        if path not in REWARD_TABLE and path not in BASELINE_TERMS:
-            raise KeyError(f"unknown reward term '{path}'")
+        term_function(path)  # raises KeyError for an unknown term
         if task.env.reward_weights is None:
             task.env.reward_weights = reward_weights(task.env.stage)
         task.env.reward_weights[path] = float(value)

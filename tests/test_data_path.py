@@ -133,18 +133,18 @@ def test_reward_is_scored_on_the_observed_command(monkeypatch):
     observed when it acted (the last frame of the previous proprio observation), not the next one."""
     import dataclasses
 
-    import taga.envs.g1_env as g1_env
+    import taga.envs.mdp.rewards as rewards
     from taga.common import layout
 
     scored = []
-    term = g1_env.REWARD_TABLE["track_yaw_vel"]
+    term = rewards.REWARD_TABLE["track_yaw_vel"]
 
     def recording_term(s, p):
         scored.append(s.command.clone())  # the command as the reward term reads it
         return term.func(s, p)
 
-    table = {**g1_env.REWARD_TABLE, "track_yaw_vel": dataclasses.replace(term, func=recording_term)}
-    monkeypatch.setattr(g1_env, "REWARD_TABLE", table)
+    table = {**rewards.REWARD_TABLE, "track_yaw_vel": dataclasses.replace(term, func=recording_term)}
+    monkeypatch.setattr(rewards, "REWARD_TABLE", table)  # term_function reads it when the env is built
     task = _task("g1_mlp", {})
     task.env.terrain.kind = "grid"  # heading control acts on terrain tiles
     task.env.terminations.episode_length_s = 20.0

@@ -186,10 +186,9 @@ class TagaPPO(PPO):
                 values = self.critic(batch.observations)
                 distribution_params = tuple(p[:n] for p in self.actor.output_distribution_params)
                 entropy = self.actor.output_entropy[:n]
-                if self.desired_kl is not None and self.schedule == "adaptive":
+                if self._adaptive:
                     kl = self._adapt_learning_rate(batch.old_distribution_params, distribution_params)
                     if self.kl_adapt == "update" and kl > KL_STOP * self.desired_kl:
-
                         break  # early stop: this mini-batch is not stepped, the rest of the update is skipped
 
                 ratio = torch.exp(actions_log_prob - torch.squeeze(batch.old_actions_log_prob))
@@ -250,7 +249,7 @@ class TagaPPO(PPO):
         self.critic.update_normalization(obs)
 
         loss_dict = {key: float(value) / max(num_updates, 1) for key, value in sums.items()}
-        if self.kl_adapt == "update" and self.desired_kl is not None and self.schedule == "adaptive":
+        if self.kl_adapt == "update" and self._adaptive:
             self._set_learning_rate(adapted_lr(self.learning_rate, float(self.kl_trace.kls[-1]), self.desired_kl))
         loss_dict.update(self.kl_trace.summary())
         loss_dict["update_fraction"] = num_updates / (self.num_learning_epochs * self.num_mini_batches)
@@ -272,6 +271,11 @@ class TagaPPO(PPO):
             if self.kl_adapt == "minibatch":
                 self._set_learning_rate(adapted_lr(self.learning_rate, float(kl_mean), self.desired_kl))
             return float(kl_mean)
+
+    @property
+    def _adaptive(self) -> bool:
+        """The learning rate follows the KL (rsl-rl's "adaptive" schedule with a desired_kl)."""
+        return self.desired_kl is not None and self.schedule == "adaptive"
 
     def _set_learning_rate(self, lr: float) -> None:
         if self.gpu_global_rank == 0:

@@ -22,17 +22,15 @@ from tensordict import TensorDict
 
 from taga.common import g1, layout
 from taga.common.amp import AMP_DIM, amp_descriptor
-from taga.common.math import heading_rotate_inverse, projected_gravity, quat_from_yaw, quat_rotate, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
+from taga.common.math import quat_from_yaw, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
 from taga.envs.config import EnvCfg
-from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights
+from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights, term_function
 from taga.envs.mdp.state import MdpState
 from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
 from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
 from taga.envs.scene import HFIELD_SAMPLES_PER_CELL, SceneTerrain, build_scene_terrain
 from taga.envs.state_kernel import StateBuffers, StateIndex, derive_state
 from taga.envs.sensors import DepthCamera, DepthCameraCfg, DepthDegradeCfg, HeightScanCfg, degrade_depth, height_scan
-
-GRAVITY = 9.81
 
 
 class G1TagaEnv(VecEnv):
@@ -78,14 +76,13 @@ class G1TagaEnv(VecEnv):
         self.tau_max = torch.tensor(lim["effort"], dtype=torch.float32, device=dev)
         self.action_scale = self._action_scale()
         """(29,) joint-target offset per unit action [rad]."""
-        self.gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=dev)
-        """World gravity; framelinacc sensors include -g, adding it back leaves the link's true acceleration."""
+        self._prior = self._prior_pattern()
         self.weights = cfg.reward_weights if cfg.reward_weights is not None else reward_weights(cfg.stage)
         unknown = set(self.weights) - set(REWARD_TABLE) - set(BASELINE_TERMS)
         if unknown:
             raise ValueError(f"unknown reward terms in reward_weights: {sorted(unknown)}")
         self.active_terms = [k for k, w in self.weights.items() if w != 0.0]
-        self._term_funcs = [REWARD_TABLE[k].func if k in REWARD_TABLE else BASELINE_TERMS[k] for k in self.active_terms]
+        self._term_funcs = [term_function(k) for k in self.active_terms]
         self._sensor_cols()
 
         # ---- sensors
@@ -203,21 +200,12 @@ class G1TagaEnv(VecEnv):
 
     def _sensor_cols(self) -> None:
         s = self.idx.sensor
-        self.s_gyro, self.s_torso_quat, self.s_torso_linvel = s["torso_gyro"], s["torso_quat"], s["torso_linvel"]
-        self.s_hip_acc = [s["left_hip_pitch_acc"], s["right_hip_pitch_acc"]]
-        self.s_foot_vel = [s["left_foot_linvel"], s["right_foot_linvel"]]
-        self.s_foot_force = [s["left_foot_contact"], s["right_foot_contact"]]
-        cols = lambda names: np.concatenate([np.arange(s[f"contact_{n}"].start, s[f"contact_{n}"].stop) for n in names])  # noqa: E731
-        self.c_illegal = torch.as_tensor(cols(ILLEGAL_CONTACT_BODIES), device=self.device)
-        self.c_nonfoot = torch.as_tensor(cols(ILLEGAL_CONTACT_BODIES + OTHER_NONFOOT_BODIES), device=self.device)
         self.n_illegal = len(ILLEGAL_CONTACT_BODIES)
         self.n_nonfoot = len(ILLEGAL_CONTACT_BODIES) + len(OTHER_NONFOOT_BODIES)
         self.qpos_j = torch.as_tensor(self.idx.qpos_adr, device=self.device)
-        self.dof_j = torch.as_tensor(self.idx.dof_adr, device=self.device)
         site = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
         self.foot_site_ids = [site("left_foot"), site("right_foot")]
         self.np_site_xpos = self.batch.bind("site_xpos")
-        self.foot_body_ids = torch.as_tensor(self.idx.feet, device=self.device)
         cols3 = lambda names: np.stack([np.arange(s[n].start, s[n].stop) for n in names]).astype(np.int64)  # noqa: E731
         acc_mask = np.zeros(self.model.nsensordata, np.bool_)
         acc_mask[self._acc_sensor_cols.cpu().numpy()] = True
@@ -307,18 +295,19 @@ class G1TagaEnv(VecEnv):
     _PRIOR_JOINTS = ((0, 3, 4), (6, 9, 10))
     """(hip pitch, knee, ankle pitch) of the left and the right leg in g1.JOINT_NAMES order."""
 
+    def _prior_pattern(self) -> torch.Tensor:
+        """(2, 29): each leg's joint-target offsets per unit swing bump (hip pitch -A, knee +2A, ankle pitch -A)."""
+        pattern = torch.zeros(2, g1.NUM_JOINTS, device=self.device)
+        for leg, (hip, knee, ankle) in enumerate(self._PRIOR_JOINTS):
+            pattern[leg, [hip, knee, ankle]] = torch.tensor([-1.0, 2.0, -1.0], device=self.device)
+        return pattern * self.cfg.gait_swing_amplitude
+
     def _gait_prior(self) -> torch.Tensor:
         """(B, 29) joint-target offsets of the gait prior at the current clock phase (cfg.gait_swing_amplitude)."""
         stance = self.cfg.rewards.stance_fraction
         phase = self._leg_phases()
         bump = torch.sin(math.pi * ((phase - stance) / (1.0 - stance)).clamp(0.0, 1.0)) * (phase >= stance)
-        a = self.cfg.gait_swing_amplitude * bump
-        out = torch.zeros(self.num_envs, g1.NUM_JOINTS, device=self.device)
-        for leg, (hip, knee, ankle) in enumerate(self._PRIOR_JOINTS):
-            out[:, hip] = -a[:, leg]
-            out[:, knee] = 2.0 * a[:, leg]
-            out[:, ankle] = -a[:, leg]
-        return out
+        return bump @ self._prior
 
     def _leg_phases(self) -> torch.Tensor:
         """(B, 2) phase of the left and the right leg; the right runs half a period behind."""

@@ -70,12 +70,8 @@ class StateBuffers:
             start += n
         self.width = start
         self.flat = np.zeros((B, start), np.float32)
-        for name in self.fields:
-            setattr(self, name, self._view(self.flat, name))
-
-    def _view(self, flat, name):
-        start, n, shape = self._slices[name]
-        return flat[:, start:start + n].reshape((self.B, *shape))
+        for name, view in self._views(self.flat).items():
+            setattr(self, name, view)
 
     def tensors(self, device) -> dict:
         """A new tensor holding this call's outputs (one copy), as views by field name."""
@@ -90,6 +86,7 @@ class StateBuffers:
         return self._views(torch.from_numpy(self.flat))
 
     def _views(self, t) -> dict:
+        """Views of a (B, width) numpy array or tensor by field name."""
         return {name: t[:, start:start + n].reshape(self.B, *shape) for name, (start, n, shape) in self._slices.items()}
 
 
