@@ -56,7 +56,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--save_interval", type=int, default=None)
     p.add_argument("--sim", default="c", choices=BACKENDS,
                    help="physics backend (taga/envs/physics.py): c = C MuJoCo through mujoco.batch on CPU threads "
-                        "(default); warp = MuJoCo Warp, needs CUDA and the warp extra")
+                        "(default); warp = MuJoCo Warp (stage 1; the warp extra; CUDA unless --sim_device cpu)")
+    p.add_argument("--sim_device", default=None,
+                   help="warp device of --sim warp: cuda (default), cuda:N, or cpu (warp's CPU device: slow, for tests)")
     # Ablations (paper Table 1)
     p.add_argument("--fullscan", action="store_true", help="TAGA-FullScan: no gaze, attention over all 441 scan points")
     p.add_argument("--inactive-gaze", dest="inactive_gaze", action="store_true", help="TAGA-InactiveGaze: fixed ROI")
@@ -93,6 +95,7 @@ def build(args):
         if amp_cfg is None:
             raise SystemExit("--motion-dir needs AMP (drop --no-amp)")
         amp_cfg["motion_dir"] = args.motion_dir
+    task.env.sim, task.env.sim_device = args.sim, args.sim_device
     for setting in args.settings:
         apply_setting(task, setting)
     if args.save_interval:
@@ -130,7 +133,7 @@ def main(argv=None) -> None:
         torch.set_num_threads(args.num_threads)
     if args.stage == 2 and not (args.checkpoint or args.resume):
         raise SystemExit("--stage 2 fine-tunes a stage-1 policy: pass --checkpoint (or --resume a stage-2 run)")
-    check_sim(args.sim)
+    check_sim(args.sim, args.sim_device, args.stage)
     dist = setup_distributed(args)
     try:
         _train(args, dist)

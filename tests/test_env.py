@@ -258,12 +258,12 @@ def test_reset_by_state_row_equals_batch_reset():
         env.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
         env.rng.set_state(rng_state)
         if use_batch_reset:  # the reference: MuJoCo's own keyframe reset in place of the row write
-            real_write = env._key_state.copy()
+            real_write = env.sim._key_state.copy()
             env.batch.reset(ids.numpy(), keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
-            env._key_state = env.batch.state[ids.numpy()].copy()  # the row write then rewrites the same values
+            env.sim._key_state = env.batch.state[ids.numpy()].copy()  # the row write then rewrites the same values
         env._reset_envs(ids)
         if use_batch_reset:
-            env._key_state = real_write
+            env.sim._key_state = real_write
         s = env._build_state(advance=False, reset_ids=ids)
         derived = [env.np_xpos[ids.numpy()].copy(), env.np_cam_pos[ids.numpy()].copy(), s.foot_force[ids].clone()]
         for _ in range(20):

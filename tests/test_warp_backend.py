@@ -7,9 +7,11 @@
 * the torch height scan (taga/envs/sensors/torch_scan.py) equals the numba scan, hfield and cells, with drift;
 * the MuJoCo Warp backend on warp's CPU device agrees with the C backend for a policy step from the same
   states (float32 vs float64 and a different solver implementation: tolerances below), and without CUDA an
-  implicit device choice raises a clear error.
+  implicit device choice raises a clear error;
+* G1TagaEnv steps through the Warp backend (sim="warp"): its first observations equal the C env's, its steps
+  stay near them, its resume is exact, stage 2 is refused, and train.py --sim warp runs an iteration.
 
-Tests needing warp skip without it (CI installs no warp). Warp compiles kernels into ``~/.cache/taga/warp``:
+Tests needing warp skip without it (CI installs the warp extra, so they run there). Warp compiles kernels into ``~/.cache/taga/warp``:
 the first run of this file compiles mujoco_warp for the CPU (measured about 45 s on 2 cores; about 3 s for the
 depth kernels), later runs load them from the cache.
 """
@@ -241,3 +243,111 @@ def test_warp_backend_needs_cuda_unless_cpu_is_asked_for(env):
         with pytest.raises(RuntimeError, match="sees no CUDA device"):
             resolve_warp_device("cuda:0")
     assert resolve_warp_device("cpu") == "cpu"
+
+
+@pytest.fixture(scope="module")
+def env_pair():
+    """The same g1_taga env (4 envs, 3 x 6 grid, seed 3) on the C backend and on Warp's CPU device."""
+    if not HAVE_WARP:
+        pytest.skip(f"warp not installed: {WHY}")
+    _init_warp()
+    envs = {}
+    for sim in ("c", "warp"):
+        task = get_task("g1_taga", stage=1)
+        task.env.terrain.num_rows, task.env.terrain.num_cols = 3, 6
+        task.env.sim, task.env.sim_device = sim, "cpu"
+        envs[sim] = G1TagaEnv(task.env, 4, seed=3)
+    yield envs["c"], envs["warp"]
+    for e in envs.values():
+        e.close()
+
+
+def _obs_err(a, b) -> dict:
+    return {k: float((a[k] - b[k]).abs().max()) for k in a.keys()}
+
+
+@needs_warp
+def test_env_steps_through_the_warp_backend(env_pair):
+    """G1TagaEnv with sim="warp" against sim="c", same seed and actions.
+
+    * The first observation (resets, state kernel, height scan, depth on the keyframe poses) is the C env's
+      to float32 rounding: the env reads the Warp backend's host arrays exactly as the C backend's.
+    * Over 10 steps of random actions (robots dropped onto the grid and flailing) the two simulators drift apart
+      as in test_warp_backend_agrees_with_c_backend: measured bodies 2.2-8.0 mm apart per env, per-step rewards
+      within 0.013 of each other (rewards up to 0.064), the same terminations. Bounds a few times those.
+    * Starting new episodes everywhere (load_state_dict without episodes) goes through the backend's reset:
+      the observations agree to float32 rounding again.
+    """
+    c, w = env_pair
+    assert c.batch is not None and w.batch is None and not w.sim.restarts_unstable
+    err = _obs_err(c.get_observations(), w.get_observations())
+    assert max(err.values()) < 1e-4, err
+    g = torch.Generator().manual_seed(0)
+    xpos, rew = 0.0, 0.0
+    for _ in range(10):
+        a = 0.3 * torch.randn(4, 29, generator=g)
+        oc, rc, dc, _ = c.step(a)
+        ow, rw, dw, _ = w.step(a)
+        assert torch.equal(dc, dw)
+        assert all(torch.isfinite(v).all() for v in ow.values())
+        xpos = max(xpos, float(np.abs(c.np_xpos - w.np_xpos).max()))
+        rew = max(rew, float((rc - rw).abs().max()))
+    assert 0.0 < xpos < 0.03 and rew < 0.05, (xpos, rew)
+    assert np.abs(w.np_qvel).max() > 0.1  # the robots moved: the comparison saw dynamics
+    c.load_state_dict(c.state_dict(episodes=False))
+    w.load_state_dict(w.state_dict(episodes=False))
+    err = _obs_err(c.get_observations(), w.get_observations())
+    assert max(err.values()) < 1e-4, err
+
+
+@needs_warp
+def test_warp_env_resumes_bit_for_bit(env_pair):
+    """state_dict / load_state_dict of a Warp env (the integration state rows: time, qpos, qvel, ctrl, warm start)
+    continues the same trajectory exactly: mujoco_warp on warp's CPU device is deterministic."""
+    _, w = env_pair
+    g = torch.Generator().manual_seed(1)
+    acts = [0.3 * torch.randn(4, 29, generator=g) for _ in range(6)]
+    for a in acts[:2]:
+        w.step(a)
+    saved = w.state_dict()
+    runs = []
+    for k in range(2):
+        if k:
+            assert w.load_state_dict(saved) == []
+        runs.append([w.step(a)[:3] for a in acts[2:]])
+    for (o1, r1, d1), (o2, r2, d2) in zip(*runs):
+        assert torch.equal(r1, r2) and torch.equal(d1, d2)
+        assert all(torch.equal(o1[k], o2[k]) for k in o1.keys())
+    rows = w.sim.get_rows()
+    assert rows.shape == (4, 1 + w.model.nq + 2 * w.model.nv + w.model.nu)
+    with pytest.raises(ValueError, match="state rows"):
+        w.sim.set_rows(rows[:, 1:])
+
+
+@needs_warp
+def test_warp_backend_refuses_stage_2():
+    _init_warp()
+    from taga.envs.physics import check_sim
+
+    task = get_task("g1_taga", stage=2)
+    task.env.terrain.num_rows, task.env.terrain.num_cols = 3, 6
+    task.env.sim, task.env.sim_device = "warp", "cpu"
+    with pytest.raises(ValueError, match="stage 1 only"):
+        G1TagaEnv(task.env, 2, seed=0)
+    with pytest.raises(SystemExit, match="stage 1 only"):
+        check_sim("warp", "cpu", stage=2)
+    with pytest.raises(SystemExit, match="--sim warp only"):
+        check_sim("c", "cpu")
+    check_sim("warp", "cpu")  # accepted: warp's CPU device asked for explicitly
+
+
+@needs_warp
+def test_train_py_runs_on_the_warp_backend(tmp_path):
+    """train.py --sim warp --sim_device cpu: one PPO iteration of g1_taga (2 envs, the 3 x 6 grid) writes a checkpoint."""
+    import train
+
+    _init_warp()
+    d = str(tmp_path / "run")
+    train.main(["--task", "g1_taga", "--num_envs", "2", "--max_iterations", "1", "--device", "cpu", "--sim", "warp",
+                "--sim_device", "cpu", "--log_dir", d, "--set", "env.terrain.num_rows=3", "--set", "env.terrain.num_cols=6"])
+    assert os.path.exists(os.path.join(d, "model_0.pt"))

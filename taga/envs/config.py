@@ -200,6 +200,13 @@ class EnvCfg:
     """Actions are clipped to [-action_clip, action_clip] before scaling."""
     nthread: int = 0
     """Threads of MuJoCo's batch stepping; 0 uses every core."""
+    sim: str = "c"
+    """Physics backend (taga.envs.physics.BACKENDS; train.py --sim): "c", C MuJoCo on CPU threads through
+    mujoco.batch (the default), or "warp", MuJoCo Warp on ``sim_device`` (stage 1 only: the stage-2 randomisation
+    writes per-env model fields through mujoco.batch; docs/scale.md)."""
+    sim_device: str | None = None
+    """Warp device of the "warp" backend: "cuda", "cuda:N" or "cpu" (warp's CPU device: slow, for tests); None
+    picks CUDA and fails clearly without it."""
     max_joint_vel_sane: float = 200.0
     """A joint speed above this [rad/s] (or any NaN) marks the physics of an env unstable: it is reset."""
     init_joint_noise: float = 0.05

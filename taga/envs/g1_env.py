@@ -1,4 +1,7 @@
-"""The batched G1 TAGA environment: an rsl-rl ``VecEnv`` over MuJoCo's ``mujoco.batch.Batch``.
+"""The batched G1 TAGA environment: an rsl-rl ``VecEnv`` over a batched MuJoCo simulation.
+
+The physics runs behind ``taga.envs.physics.PhysicsBackend`` (``EnvCfg.sim``): C MuJoCo's ``mujoco.batch.Batch``
+on the CPU's threads by default, or MuJoCo Warp.
 
 One policy step (50 Hz) is: actions -> [stage-2 delay] -> joint targets q0 + scale * a -> 4 physics
 substeps of 5 ms for all envs in one call on all cores (PD at 200 Hz inside MuJoCo's position
@@ -27,6 +30,7 @@ from taga.envs.config import EnvCfg
 from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights, term_function
 from taga.envs.mdp.state import MdpState
 from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
+from taga.envs.physics import PhysicsBackend, make_backend
 from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
 from taga.envs.scene import HFIELD_SAMPLES_PER_CELL, SceneTerrain, build_scene_terrain
 from taga.envs.state_kernel import StateBuffers, StateIndex, derive_state
@@ -59,10 +63,10 @@ class G1TagaEnv(VecEnv):
         self.terrain.add_to_spec(spec)
         self.model = spec.compile()
         self.idx = G1Indices.from_model(self.model)
-        self.batch = mujoco.batch.Batch(self.model, num_envs, nthread=cfg.nthread, persistent=True)
+        self.sim: PhysicsBackend = self._make_sim(cfg, num_envs)
+        self.batch: mujoco.batch.Batch | None = getattr(self.sim, "batch", None)
+        """The C backend's batch (None on Warp): the stage-2 randomisation writes its per-env model fields."""
         self._bind_arrays()
-        self._key_state = self._keyframe_state(0)
-        """The standing keyframe's integration state row (batch.state layout), written by resets."""
         acc = [np.arange(a, a + n) for a, n, st in zip(self.model.sensor_adr, self.model.sensor_dim, self.model.sensor_needstage)
                if st == mujoco.mjtStage.mjSTAGE_ACC]
         self._acc_sensor_cols = torch.as_tensor(np.concatenate(acc) if acc else np.zeros(0, np.int64), device=self.device)
@@ -174,14 +178,25 @@ class G1TagaEnv(VecEnv):
 
     # ------------------------------------------------------------------------------ setup helpers
 
+    def _make_sim(self, cfg: EnvCfg, num_envs: int) -> PhysicsBackend:
+        if cfg.sim == "c":
+            return make_backend("c", self.model, num_envs, cfg.decimation, nthread=cfg.nthread)
+        if cfg.sim == "warp" and cfg.domain_rand.enabled:
+            raise ValueError("the Warp physics backend runs stage 1 only: the stage-2 randomisation writes per-env model "
+                             "fields through mujoco.batch and delays the motors through MuJoCo's control history, which "
+                             "mujoco_warp does not reset (use sim='c' for stage 2; docs/scale.md)")
+        return make_backend(cfg.sim, self.model, num_envs, cfg.decimation, device=cfg.sim_device)
+
     def _bind_arrays(self) -> None:
-        b = self.batch
-        self.np_qpos, self.np_qvel, self.np_ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        self.np_sensor = b.bind("sensordata")
-        self.np_xpos, self.np_xquat = b.bind("xpos"), b.bind("xquat")
-        self.np_force = b.bind("actuator_force")
-        self.np_cam_pos, self.np_cam_mat = b.bind("cam_xpos"), b.bind("cam_xmat")
-        self.np_time = b.bind("time")
+        """The state arrays the env reads on the host (the backend's; live for C, mirrors refreshed by Warp)."""
+        h = self.sim.host
+        self.np_qpos, self.np_qvel, self.np_ctrl = h("qpos"), h("qvel"), h("ctrl")
+        self.np_sensor = h("sensordata")
+        self.np_xpos, self.np_xquat = h("xpos"), h("xquat")
+        self.np_force = h("actuator_force")
+        self.np_cam_pos, self.np_cam_mat = h("cam_xpos"), h("cam_xmat")
+        self.np_time = h("time")
+        self.np_site_xpos = h("site_xpos")
 
     def _action_scale(self) -> torch.Tensor:
         scale = torch.full((g1.NUM_JOINTS,), self.cfg.action_scale, device=self.device)
@@ -190,17 +205,6 @@ class G1TagaEnv(VecEnv):
             scale = scale * self.tau_max / kp
         return scale
 
-    def _keyframe_state(self, key: int) -> np.ndarray:
-        """Keyframe ``key``'s mjSTATE_INTEGRATION vector: what batch.reset(keyframe=key) leaves in a state row."""
-        d = mujoco.MjData(self.model)
-        mujoco.mj_resetDataKeyframe(self.model, d, key)
-        spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        state = np.empty(mujoco.mj_stateSize(self.model, spec))
-        mujoco.mj_getState(self.model, d, state, spec)
-        if state.shape != (self.batch.nstate,):
-            raise RuntimeError(f"batch state rows have {self.batch.nstate} values, mjSTATE_INTEGRATION {state.size}")
-        return state
-
     def _sensor_cols(self) -> None:
         s = self.idx.sensor
         self.n_illegal = len(ILLEGAL_CONTACT_BODIES)
@@ -208,7 +212,6 @@ class G1TagaEnv(VecEnv):
         self.qpos_j = torch.as_tensor(self.idx.qpos_adr, device=self.device)
         site = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
         self.foot_site_ids = [site("left_foot"), site("right_foot")]
-        self.np_site_xpos = self.batch.bind("site_xpos")
         cols3 = lambda names: np.stack([np.arange(s[n].start, s[n].stop) for n in names]).astype(np.int64)  # noqa: E731
         acc_mask = np.zeros(self.model.nsensordata, np.bool_)
         acc_mask[self._acc_sensor_cols.cpu().numpy()] = True
@@ -384,10 +387,9 @@ class G1TagaEnv(VecEnv):
         targets = self.q0 + self.action_scale * self.actions  # stage 2: MuJoCo delays them per env (randomization.py)
         if self.cfg.gait_swing_amplitude > 0 and self.cfg.gait_period_s > 0:
             targets = targets + self._gait_prior()
-        self.np_ctrl[:] = targets.to("cpu", torch.float64).numpy()
         if self.dr is not None:
             self.dr.push(self.dt)
-        self.batch.step(nstep=self.cfg.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        self.sim.step(targets.to("cpu", torch.float64).numpy())
         self.episode_length_buf += 1
         self.sim_steps += 1
         if self.cfg.gait_period_s > 0:
@@ -442,15 +444,16 @@ class G1TagaEnv(VecEnv):
         qpos, qvel = self.np_qpos, self.np_qvel
         bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
         bad |= np.abs(qvel).max(axis=1) > self.cfg.max_joint_vel_sane
-        # MuJoCo resets a sim whose state blew up (its 'simulation is unstable' warning) and restarts its
-        # clock: a sim clock behind the env's episode clock gives that away.
-        expected = self.sim_steps.cpu().numpy() * self.dt
-        bad |= self.np_time < expected - 0.5 * self.cfg.robot.timestep
+        if self.sim.restarts_unstable:
+            # C MuJoCo resets a sim whose state blew up (its 'simulation is unstable' warning) and restarts its
+            # clock: a sim clock behind the env's episode clock gives that away.
+            expected = self.sim_steps.cpu().numpy() * self.dt
+            bad |= self.np_time < expected - 0.5 * self.cfg.robot.timestep
         if bad.any():
             ids = np.nonzero(bad)[0]
             self.unstable_count += len(ids)
             # Contain the damage before anything reads the state: reset to the standing keyframe now.
-            self.batch.reset(ids, keyframe=0)
+            self.sim.reset_keyframe(ids)
         return torch.from_numpy(bad).to(self.device)
 
     # ------------------------------------------------------------------------------ commands
@@ -519,16 +522,10 @@ class G1TagaEnv(VecEnv):
         noise = (torch.rand(n, 29, generator=self.rng).to(dev) * 2 - 1) * self.cfg.init_joint_noise
         qpos[:, self.qpos_j] = self.q0 + noise
         np_ids = ids.cpu().numpy()
-        # The keyframe's whole integration state row (time, qpos, qvel, act, warm-start, ctrl, applied forces, ...)
-        # is written directly instead of calling batch.reset: the same trajectories bit for bit (tested), without
-        # a call into the batch's thread pool, which beside the depth worker took 0.3-0.9 ms (a row write: 0.01 ms).
-        self.batch.state[np_ids] = self._key_state
-        self.np_qpos[np_ids] = qpos.cpu().double().numpy()
-        self.np_qvel[np_ids] = 0.0
-        self.np_ctrl[np_ids] = (self.q0 + noise).cpu().double().numpy()
-        if self.dr is not None:  # new dynamics before the forward pass, which then sees them
-            self.dr.reset(np_ids)
-        self.batch.forward(np_ids, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        # the keyframe's integration state with these qpos / zero qvel / ctrl rows, then (stage 2) the new dynamics
+        # before the forward pass, which then sees them
+        self.sim.reset(np_ids, qpos.cpu().double().numpy(), np.zeros((n, self.model.nv)),
+                       (self.q0 + noise).cpu().double().numpy(), before_forward=self.dr.reset if self.dr is not None else None)
 
         self.episode_length_buf[ids] = 0
         self.sim_steps[ids] = 0
@@ -760,9 +757,10 @@ class G1TagaEnv(VecEnv):
             ep["depth"] = cpu(self._depth_cpu)
         ep["fd_history"] = [torch.from_numpy(a.copy()) for a in self._hist]
         ep["state_buffers"] = torch.from_numpy(self._state_buf.flat.copy())
-        ep["mj_state"] = torch.from_numpy(np.array(self.batch.state, copy=True))
-        ep["model_fields"] = {name: torch.from_numpy(np.array(self.batch.expanded(name), copy=True))
-                              for name in mujoco.batch.MODEL_FIELDS if self.batch.expanded(name) is not None}
+        ep["mj_state"] = torch.from_numpy(self.sim.get_rows())
+        ep["model_fields"] = {} if self.batch is None else {
+            name: torch.from_numpy(np.array(self.batch.expanded(name), copy=True))
+            for name in mujoco.batch.MODEL_FIELDS if self.batch.expanded(name) is not None}
         # observation groups that are views of a buffer saved above are stored once (as the buffer)
         ep["obs"] = {k: cpu(v) for k, v in self._obs.items() if self._obs_alias(k, v) is None}
         ep["obs_aliases"] = sorted(k for k, v in self._obs.items() if self._obs_alias(k, v) is not None)
@@ -800,7 +798,9 @@ class G1TagaEnv(VecEnv):
             return
         for name in self._EPISODE_TENSORS:
             check(name, ep[name], getattr(self, name))
-        check("MuJoCo state", ep["mj_state"], self.batch.state)
+        check("MuJoCo state", ep["mj_state"], self.sim.get_rows())
+        if ep["model_fields"] and self.batch is None:
+            raise ValueError("env state has per-env model fields (a stage-2 C-backend run); this env's backend has none")
         for name, value in ep["model_fields"].items():
             if name not in mujoco.batch.MODEL_FIELDS:
                 raise ValueError(f"env state model field {name!r} is no MuJoCo model field")
@@ -864,8 +864,7 @@ class G1TagaEnv(VecEnv):
             self.batch.expand(name)[...] = value.cpu().numpy()
         if ep["model_fields"]:
             self.batch.set_const()
-        self.batch.state[...] = ep["mj_state"].cpu().numpy()
-        self.batch.forward(None, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        self.sim.set_rows(ep["mj_state"].cpu().numpy())
 
         for name in self._EPISODE_TENSORS:
             put(name, ep[name])

@@ -5,14 +5,17 @@ under one control row per env, reset rows to a state, and read the state arrays 
 sensordata with the contact-force sensors, body xpos / xquat, site_xpos, cam_xpos / cam_xmat, actuator_force)
 plus per-env model fields for domain randomisation.
 
-* ``CBatchBackend`` wraps ``mujoco.batch.Batch`` exactly as ``G1TagaEnv`` drives it (``step(nstep=decimation,
-  stage=mjSTAGE_VEL)``, keyframe state rows written directly, ``forward(ids, stage=mjSTAGE_VEL)``); its arrays
-  are the batch's live numpy views. The env itself still calls the batch directly (unchanged behaviour); this
-  adapter is what the Warp backend is compared against and benchmarked beside.
+``G1TagaEnv`` steps its physics through this interface (``EnvCfg.sim``, train.py ``--sim``):
+
+* ``CBatchBackend`` wraps ``mujoco.batch.Batch`` (``step(nstep=decimation, stage=mjSTAGE_VEL)``, keyframe state
+  rows written directly, ``forward(ids, stage=mjSTAGE_VEL)``); ``array`` and ``host`` are the batch's live numpy
+  views. The default on CPU; the stage-2 randomisation reaches its per-env model fields through ``batch``.
 * ``WarpBackend`` runs ``mujoco_warp`` (``put_model`` / ``put_data(nworld=num_envs)`` / ``step``) on a warp
   device, ``"cuda:N"`` or ``"cpu"`` (mujoco_warp 4.0 runs on warp's CPU device too: slowly, but enough for
-  the agreement test). Its arrays are torch tensors sharing the warp arrays' memory (``wp.to_torch``), on the
-  warp device. ``mujoco_warp`` and ``warp`` are imported when a WarpBackend is built (``pip install .[warp]``).
+  the agreement tests). ``array`` gives torch tensors sharing the warp arrays' memory (``wp.to_torch``), on the
+  warp device; ``host`` gives float64 numpy mirrors in the C backend's shapes, refreshed after every step and
+  reset, which the env's state kernel reads. ``mujoco_warp`` and ``warp`` are imported when a WarpBackend is
+  built (``pip install .[warp]``).
 
 Stage semantics, identical in both: after ``step`` the position- and velocity-dependent fields and sensors
 describe the new state (MuJoCo's ``mj_step1`` stages), acceleration-stage sensors the state before the last
@@ -47,10 +50,36 @@ class PhysicsBackend(ABC):
     def step(self, ctrl) -> None:
         """Set every env's control row from ``ctrl`` (num_envs, nu) and advance all envs by ``nstep`` substeps."""
 
+    restarts_unstable: bool = False
+    """Whether the simulator itself resets a world whose state blew up and restarts its clock (C MuJoCo does, with
+    its 'simulation is unstable' warning; mujoco_warp does not: its state turns non-finite instead)."""
+
     @abstractmethod
-    def reset(self, ids: np.ndarray, qpos, qvel, ctrl) -> None:
+    def reset(self, ids: np.ndarray, qpos, qvel, ctrl, before_forward=None) -> None:
         """Rows ``ids``: the keyframe-0 integration state with these qpos (n, nq), qvel (n, nv), ctrl (n, nu);
-        then their position and velocity stages."""
+        then ``before_forward(ids)`` if given (writes to the rows' model fields, which the stages then see), then
+        their position and velocity stages."""
+
+    def reset_keyframe(self, ids: np.ndarray) -> None:
+        """Rows ``ids`` back to keyframe 0 exactly (qpos, qvel and ctrl of the keyframe)."""
+        ids = np.asarray(ids, np.int64).reshape(-1)
+        key = _keyframe_data(self.model)
+        n = ids.size
+        self.reset(ids, np.tile(key.qpos, (n, 1)), np.tile(key.qvel, (n, 1)), np.tile(key.ctrl, (n, 1)))
+
+    @abstractmethod
+    def host(self, name: str) -> np.ndarray:
+        """The (num_envs, ...) float64 numpy array of state field ``name`` as the env reads it on the host, in
+        ``mujoco.batch.Batch.bind``'s shapes: live (C) or a mirror refreshed after every step and reset (Warp).
+        Writing it changes the simulation only in the C backend: use ``step`` / ``reset`` / ``set_rows``."""
+
+    @abstractmethod
+    def get_rows(self) -> np.ndarray:
+        """(num_envs, n) float64 copy of every env's integration state (what ``set_rows`` restores exactly)."""
+
+    @abstractmethod
+    def set_rows(self, rows: np.ndarray) -> None:
+        """Restore ``get_rows``' output into every env, then their position and velocity stages."""
 
     @abstractmethod
     def array(self, name: str):
@@ -75,10 +104,16 @@ class PhysicsBackend(ABC):
         """Release resources (nothing by default)."""
 
 
-def _keyframe_state(model: mujoco.MjModel, key: int = 0) -> np.ndarray:
-    """Keyframe ``key``'s mjSTATE_INTEGRATION vector."""
+def _keyframe_data(model: mujoco.MjModel, key: int = 0) -> mujoco.MjData:
+    """An MjData reset to keyframe ``key``."""
     d = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, d, key)
+    return d
+
+
+def _keyframe_state(model: mujoco.MjModel, key: int = 0) -> np.ndarray:
+    """Keyframe ``key``'s mjSTATE_INTEGRATION vector."""
+    d = _keyframe_data(model, key)
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     state = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, d, state, spec)
@@ -95,7 +130,9 @@ def _check_rows(ids, arrays: dict, widths: dict) -> np.ndarray:
 
 
 class CBatchBackend(PhysicsBackend):
-    """C MuJoCo on CPU threads through ``mujoco.batch.Batch``, driven as ``G1TagaEnv`` drives it."""
+    """C MuJoCo on CPU threads through ``mujoco.batch.Batch`` (``batch``; G1TagaEnv's default backend)."""
+
+    restarts_unstable = True
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, nstep: int, nthread: int | None = None):
         if num_envs < 1 or nstep < 1:
@@ -111,19 +148,40 @@ class CBatchBackend(PhysicsBackend):
         self._arrays["ctrl"][:] = np.asarray(ctrl, np.float64)
         self.batch.step(nstep=self.nstep, stage=mujoco.mjtStage.mjSTAGE_VEL)
 
-    def reset(self, ids, qpos, qvel, ctrl) -> None:
+    def reset(self, ids, qpos, qvel, ctrl, before_forward=None) -> None:
         m = self.model
         ids = _check_rows(ids, {"qpos": qpos, "qvel": qvel, "ctrl": ctrl}, {"qpos": m.nq, "qvel": m.nv, "ctrl": m.nu})
+        # The keyframe's whole integration state row (time, qpos, qvel, act, warm start, ctrl, control history,
+        # applied forces, ...) is written directly instead of calling batch.reset: the same trajectories bit for
+        # bit (tested), without a call into the batch's thread pool, which beside the env's depth worker took
+        # 0.3-0.9 ms (a row write: 0.01 ms).
         self.batch.state[ids] = self._key_state
         self._arrays["qpos"][ids] = np.asarray(qpos, np.float64)
         self._arrays["qvel"][ids] = np.asarray(qvel, np.float64)
         self._arrays["ctrl"][ids] = np.asarray(ctrl, np.float64)
+        if before_forward is not None:
+            before_forward(ids)
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_VEL)
+
+    def reset_keyframe(self, ids) -> None:
+        self.batch.reset(np.asarray(ids, np.int64).reshape(-1), keyframe=0)
 
     def array(self, name: str) -> np.ndarray:
         if name not in self._arrays:
             raise KeyError(f"unknown state array {name!r}; one of {STATE_FIELDS}")
         return self._arrays[name]
+
+    host = array
+
+    def get_rows(self) -> np.ndarray:
+        return np.array(self.batch.state, copy=True)
+
+    def set_rows(self, rows) -> None:
+        rows = np.asarray(rows, np.float64)
+        if rows.shape != self.batch.state.shape:
+            raise ValueError(f"state rows {rows.shape}, this backend has {self.batch.state.shape}")
+        self.batch.state[...] = rows
+        self.batch.forward(None, stage=mujoco.mjtStage.mjSTAGE_VEL)
 
     def model_field(self, name: str) -> np.ndarray:
         if name not in mujoco.batch.MODEL_FIELDS:
@@ -199,11 +257,20 @@ class WarpBackend(PhysicsBackend):
         self._batched = tuple(batched_fields)
         self._t = {name: wp.to_torch(getattr(self.d, name)) for name in STATE_FIELDS}
         self._warmstart = wp.to_torch(self.d.qacc_warmstart)
+        self._host = {name: np.zeros((num_envs, *np.shape(getattr(self._key, name))), np.float64) for name in STATE_FIELDS}
+        """float64 host mirrors of the state arrays in mujoco.batch's shapes (``host``), refreshed by ``_pull``."""
         self.graph = bool(graph)
         """Replay the substeps as one captured warp graph (default; bit-identical to launching them one by one,
         tested, and without the per-kernel launch cost: 5x faster per step on warp's CPU device, measured)."""
         self._graph = None
         self._vel_stages()
+        self._pull()
+
+    def _pull(self) -> None:
+        """Copy the state arrays into the host mirrors (on CUDA one device-to-host copy per array)."""
+        for name, t in self._t.items():
+            h = self._host[name]
+            h[...] = t.detach().reshape(h.shape).cpu().numpy()
 
     def _vel_stages(self) -> None:
         mjw = self._mjw
@@ -220,12 +287,14 @@ class WarpBackend(PhysicsBackend):
         wp = self._wp
         if not self.graph:
             self._substeps()
+            self._pull()
             return
         if self._graph is None:  # captured once: the graph reads and writes the same arrays every replay
             with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
                 self._substeps()
             self._graph = cap.graph
         wp.capture_launch(self._graph)
+        self._pull()
 
     def _substeps(self) -> None:
         with self._wp.ScopedDevice(self.device):
@@ -237,9 +306,12 @@ class WarpBackend(PhysicsBackend):
         """Wait for the device's queued work (for timing)."""
         self._wp.synchronize_device(self.device)
 
-    def reset(self, ids, qpos, qvel, ctrl) -> None:
+    def reset(self, ids, qpos, qvel, ctrl, before_forward=None) -> None:
         import torch
 
+        if before_forward is not None:
+            raise NotImplementedError("WarpBackend.reset writes no per-env model fields (before_forward): the stage-2 "
+                                      "randomisation runs on the C backend")
         m = self.model
         ids = _check_rows(ids, {"qpos": qpos, "qvel": qvel, "ctrl": ctrl}, {"qpos": m.nq, "qvel": m.nv, "ctrl": m.nu})
         dev = self._t["qpos"].device
@@ -253,6 +325,34 @@ class WarpBackend(PhysicsBackend):
         # the position / velocity stages are pure functions of (qpos, qvel, model): recomputing them for the
         # other worlds leaves their values as they were
         self._vel_stages()
+        self._pull()
+
+    _ROWS = ("time", "qpos", "qvel", "ctrl")
+    """The integration state ``get_rows`` saves, followed by the solver's warm start (no act: na = 0)."""
+
+    def get_rows(self) -> np.ndarray:
+        cols = [self._t[n].detach().reshape(self.num_envs, -1) for n in self._ROWS] + [self._warmstart.detach()]
+        import torch
+
+        return torch.cat([c.double() for c in cols], dim=1).cpu().numpy()
+
+    def set_rows(self, rows) -> None:
+        import torch
+
+        widths = [1, self.model.nq, self.model.nv, self.model.nu, self.model.nv]
+        rows = np.asarray(rows, np.float64)
+        if rows.shape != (self.num_envs, sum(widths)):
+            raise ValueError(f"state rows {rows.shape}, this backend has {(self.num_envs, sum(widths))}")
+        parts = np.split(rows, np.cumsum(widths)[:-1], axis=1)
+        for t, p in zip([self._t[n] for n in self._ROWS] + [self._warmstart], parts):
+            t[...] = torch.as_tensor(p, dtype=t.dtype).reshape(t.shape).to(t.device)
+        self._vel_stages()
+        self._pull()
+
+    def host(self, name: str) -> np.ndarray:
+        if name not in self._host:
+            raise KeyError(f"unknown state array {name!r}; one of {STATE_FIELDS}")
+        return self._host[name]
 
     def array(self, name: str):
         if name not in self._t:
@@ -270,20 +370,22 @@ class WarpBackend(PhysicsBackend):
             self._mjw.set_const(self.m, self.d)
 
 
-def check_sim(name: str) -> None:
-    """train.py --sim: accept "c"; for "warp" a clear error why it cannot train (no warp, no CUDA, or the env
-    not stepping through this interface yet)."""
-    if name == "c":
-        return
-    if name != "warp":
+def check_sim(name: str, device: str | None = None, stage: int = 1) -> None:
+    """train.py --sim / --sim_device: raise SystemExit with the reason where the backend cannot train (unknown name,
+    warp not installed, no CUDA for an implicit or CUDA device, stage 2 on Warp)."""
+    if name not in BACKENDS:
         raise SystemExit(f"--sim must be one of {BACKENDS}, got {name!r}")
+    if name == "c":
+        if device is not None:
+            raise SystemExit("--sim_device applies to --sim warp only")
+        return
+    if stage != 1:
+        raise SystemExit("--sim warp trains stage 1 only: the stage-2 randomisation writes per-env model fields through "
+                         "mujoco.batch and the motor delay uses MuJoCo's control history (use --sim c; docs/scale.md)")
     try:
-        device = resolve_warp_device(None)
+        resolve_warp_device(device)
     except RuntimeError as e:
         raise SystemExit(f"--sim warp: {e}") from None
-    raise SystemExit(f"--sim warp: warp sees {device}, but G1TagaEnv still steps mujoco.batch directly (its resets, "
-                     "randomisation and sensors read the batch's arrays); WarpBackend runs standalone for now, see "
-                     "benchmarks/gpu_throughput.py and docs/scale.md")
 
 
 def make_backend(name: str, model: mujoco.MjModel, num_envs: int, nstep: int, **kwargs) -> PhysicsBackend:
