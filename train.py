@@ -43,8 +43,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--resume", action="store_true",
                    help="continue a run exactly from --checkpoint (or the newest in --log_dir), logging into its folder")
     p.add_argument("--checkpoint", default=None,
-                   help="stage 1: start from everything this checkpoint holds (as --resume, in a new log dir); "
-                        "stage 2: fine-tune its weights")
+                   help="stage 1: start from everything this checkpoint holds (as --resume, in a new log dir; with "
+                        "--terrain, everything but the env's curriculum and episodes); stage 2: fine-tune its weights")
     p.add_argument("--log_dir", default=None, help="default logs/<task>/<time>; with --resume the checkpoint's folder")
     p.add_argument("--terrain", default=None, help="override the terrain kind: flat, rough, grid")
     p.add_argument("--num_threads", type=int, default=None,
@@ -178,6 +178,11 @@ def _train(args, dist: distributed.DistInfo | None) -> None:
         if args.resume or args.stage == 1:
             check_resume_stage(ckpt, args.stage)
             load_cfg = None  # everything: iteration count, optimisers, curriculum, episodes, generators, logger
+            if args.terrain and not args.resume:
+                # another terrain: the policy, critic, optimisers, AMP replay, CMoE and iteration count carry over,
+                # the env's curriculum and running episodes (and the logger's episode statistics) start afresh
+                load_cfg = {"actor": True, "critic": True, "optimizer": True, "iteration": True, "env": False,
+                            "logger": False}
         else:
             load_cfg = dict(STAGE2_LOAD_CFG)
         runner.load(ckpt, load_cfg=load_cfg)

@@ -12,11 +12,10 @@ the feet, no falls, no resets (a training rollout's resets and falls are not in 
   the envs (``WarpDepthCamera``; the env renders at 30 Hz of its 50 Hz steps with random phases, ~60 % a step);
   no rewards, observations or policy.
 
-PPO iteration: ``TagaRunner.learn`` for one iteration of g1_taga with ``--ppo_envs`` envs on the CUDA device
-(after a warm-up iteration). Its collection still steps C MuJoCo on the CPU (G1TagaEnv does not run on the
-Warp backend yet), so the line reports the update (``alg.update``) measured, the collection measured, and the
-collection the Warp figures would give (num_steps_per_env x envs / the sensors figure at that env count),
-labelled as an estimate.
+PPO iteration: ``TagaRunner.learn`` for one iteration of g1_taga with ``--ppo_envs`` envs, the update on the CUDA
+device (after a warm-up iteration), twice: the env on the Warp backend (``sim="warp"``: physics, scan and depth
+on the GPU, the state pass on the host, docs/scale.md) and on C MuJoCo on the CPU's threads. Each line splits the
+measured time into collection and update (``alg.update``).
 
 Without CUDA it prints that and exits 0 (``--device cpu`` runs the same code on warp's CPU device: a smoke test
 at small sizes, no GPU figures).
@@ -96,14 +95,15 @@ def time_backend(n: int, steps: int, device: str, spawn, sensors: bool) -> float
     return n * steps / dt
 
 
-def ppo_iteration(num_envs: int, device: str) -> dict:
-    """Seconds of one g1_taga PPO iteration (collection on C MuJoCo, update on ``device``)."""
+def ppo_iteration(num_envs: int, device: str, sim: str = "c", sim_device: str | None = None) -> dict:
+    """Seconds of one g1_taga PPO iteration (the env on backend ``sim``, the update on ``device``)."""
     from benchmarks.train_throughput import UpdateTimer
     from taga.envs.g1_env import G1TagaEnv
     from taga.runner import TagaRunner
     from taga.tasks import get_task
 
     task = get_task("g1_taga")
+    task.env.sim, task.env.sim_device = sim, sim_device
     env = G1TagaEnv(task.env, num_envs=num_envs, device=device)
     runner = TagaRunner(env, task.train, log_dir=None, device=device, meta={"task": "g1_taga", "variant": task.variant})
     runner.learn(num_learning_iterations=1, init_at_random_ep_len=True)  # warm-up
@@ -149,13 +149,10 @@ def main() -> None:
         print(f"{n:>6} | {phys:>20,.0f} | {full:>27,.0f}", flush=True)
     if args.ppo_envs > 0:
         tdev = "cuda" if args.device.startswith("cuda") else "cpu"
-        r = ppo_iteration(args.ppo_envs, tdev)
-        print(f"g1_taga PPO iteration, {args.ppo_envs} envs x {r['steps']} steps, update on {tdev}: "
-              f"total {r['total']:.2f} s = collection (C MuJoCo on CPU) {r['collect']:.2f} s + update {r['update']:.2f} s")
-        near = min(rates, key=lambda k: abs(k - args.ppo_envs))
-        est = r["steps"] * args.ppo_envs / rates[near]
-        print(f"estimate: collection at the Warp '+ scan + depth' rate of {near} envs {est:.2f} s "
-              f"(physics and sensors only), iteration >= {est + r['update']:.2f} s")
+        for sim, what in (("warp", f"Warp on {args.device}"), ("c", "C MuJoCo on CPU")):
+            r = ppo_iteration(args.ppo_envs, tdev, sim, args.device if sim == "warp" else None)
+            print(f"g1_taga PPO iteration, {args.ppo_envs} envs x {r['steps']} steps, env {what}, update on {tdev}: "
+                  f"total {r['total']:.2f} s = collection {r['collect']:.2f} s + update {r['update']:.2f} s", flush=True)
 
 
 if __name__ == "__main__":

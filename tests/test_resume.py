@@ -244,8 +244,8 @@ def test_the_shipped_checkpoint_loads_with_a_note(capsys):
 # buffers rebuilt from saved ones. Every other tensor attribute must be in the env's state_dict.
 ENV_CONSTANTS = {"_acc_sensor_cols", "_col_type", "_flat_gate_idx", "_ones", "_prior", "_term_scale", "action_scale", "dq_max",
                  "q0", "q_limits", "qpos_j", "tau_max"}
-ENV_SAVED_ELSEWHERE = {"_ddq_view": "fd_history", "depth_buf": "depth", "_depth_cpu": "depth", "scan_buf": "scan",
-                       "_scan_cpu": "scan", "_episode_sums": "episode_sums", "levels": "curriculum", "cols": "curriculum"}
+ENV_SAVED_ELSEWHERE = {"_ddq_view": "fd_history", "depth_buf": "depth", "_depth_held": "depth", "scan_buf": "scan",
+                       "_scan_held": "scan", "_episode_sums": "episode_sums", "levels": "curriculum", "cols": "curriculum"}
 
 
 @pytest.mark.parametrize("stage", [1, 2])

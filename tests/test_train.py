@@ -85,3 +85,17 @@ def test_evaluation_counts_successes_and_failures(run_dir):
     assert res == [{"terrain": "gaps", "trials": 2, "successes": 0, "success_rate": 0.0, "ci95_low": low,
                     "ci95_high": high, "difficulty": "table1"}]  # 0.1 s cannot reach the goal line
     assert low == 0.0 and 0.6 < high < 0.7  # two failures leave a wide interval
+
+
+def test_checkpoint_onto_another_terrain_keeps_the_learner_not_the_episodes(run_dir, tmp_path):
+    """--checkpoint with --terrain: the policy, optimisers and iteration count carry over (the run continues at
+    iteration 1); the env's curriculum and episodes of the flat run (a 4 x 4 grid of flat tiles) cannot fit a 3 x 6
+    terrain grid (a full load raises on the grid's shape), and are left out."""
+    d = str(tmp_path / "grid")
+    train.main(["--task", "g1_taga", "--num_envs", "2", "--max_iterations", "1", "--terrain", "grid",
+                "--set", "env.terrain.num_rows=3", "--set", "env.terrain.num_cols=6",
+                "--checkpoint", os.path.join(run_dir, "model_0.pt"), "--log_dir", d, "--device", "cpu"])
+    assert "model_1.pt" in os.listdir(d)
+    a = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)
+    b = torch.load(os.path.join(d, "model_1.pt"), weights_only=True)
+    assert b["iter"] == a["iter"] + 1

@@ -301,6 +301,30 @@ def test_env_steps_through_the_warp_backend(env_pair):
 
 
 @needs_warp
+def test_warp_env_sensors_run_on_the_backend_device(env_pair):
+    """On the Warp backend the env's height scan (TorchHeightScan) and depth frames (WarpDepthCamera) are computed
+    from the backend's device arrays: after some steps they equal the numba kernels run on the same state (the
+    backend's host mirrors) to float32 rounding."""
+    _, w = env_pair
+    assert w._device_sensors and w._render_pool is None and w._scan_held.device == w._sensor_device
+    g = torch.Generator().manual_seed(2)
+    for _ in range(3):
+        w.step(0.3 * torch.randn(4, 29, generator=g))
+    ids = torch.arange(4)
+    w._compute_sensors(ids)  # as after resetting every env: each renders a fresh frame at its pose
+    w._join_depth()
+    hm = w.terrain.heightmap
+    yaw = np.arctan2(2 * (w.np_qpos[:, 3] * w.np_qpos[:, 6] + w.np_qpos[:, 4] * w.np_qpos[:, 5]),
+                     1 - 2 * (w.np_qpos[:, 5] ** 2 + w.np_qpos[:, 6] ** 2))
+    scan = np.zeros(tuple(w.scan_buf.shape), np.float32)
+    height_scan(hm.heights, hm.cell_size, hm.origin, w.np_qpos[:, :3], yaw, w.scan_offsets, scan)
+    np.testing.assert_allclose(w.scan_buf.numpy(), scan, atol=2e-6)
+    depth = w.depth_cam.render(w.np_cam_pos[:, 0], w.np_cam_mat[:, 0].reshape(-1, 3, 3))
+    np.testing.assert_allclose(w.depth_buf.numpy(), depth, atol=1e-5)
+    assert (depth < 1.0).mean() > 0.2  # the cameras see terrain: the comparison covered hits
+
+
+@needs_warp
 def test_warp_env_resumes_bit_for_bit(env_pair):
     """state_dict / load_state_dict of a Warp env (the integration state rows: time, qpos, qvel, ctrl, warm start)
     continues the same trajectory exactly: mujoco_warp on warp's CPU device is deterministic."""

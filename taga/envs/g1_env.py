@@ -13,7 +13,7 @@ ray-march at 30 Hz) -> observation groups. Nothing in the step path loops over e
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import gymnasium as gym
 import mujoco
@@ -120,6 +120,14 @@ class G1TagaEnv(VecEnv):
         self._depth_reset_stage = self.depth_cam.alloc(num_envs) if self.depth_cam is not None else None
         """Frames of the envs reset this step, rendered on the main thread while the worker runs."""
         self._reset_frames = None
+        self._device_sensors = cfg.sim == "warp"
+        """On the Warp backend the height scan (TorchHeightScan) and the depth camera (WarpDepthCamera) read the
+        backend's device arrays and keep their outputs on its device: on a GPU the sensor data never leave it (the
+        state kernel still reads the backend's host mirrors; docs/scale.md). Elsewhere numba kernels on the CPU."""
+        self._sensor_device = torch.device("cpu")
+        """Where the held scan and depth frames live (the Warp backend's torch device with device sensors)."""
+        if self._device_sensors:
+            self._setup_device_sensors(cam_cfg)
 
         # ---- buffers
         B = num_envs
@@ -144,11 +152,12 @@ class G1TagaEnv(VecEnv):
         self.last_air_time = z(B, 2)
         self.last_contact_time = z(B, 2)
         self.last_contact = torch.zeros(B, 2, dtype=torch.bool, device=dev)
-        # Sensor outputs are written in place by the compiled kernels into CPU buffers.
-        self._depth_cpu = torch.ones(B, *layout.DEPTH_SHAPE)
-        self._scan_cpu = torch.zeros(B, *layout.SCAN_SHAPE)
-        self.depth_buf = self._depth_cpu.to(dev)
-        self.scan_buf = self._scan_cpu.to(dev)
+        # The sensors' latest outputs (numba kernels write them in place on the CPU; device sensors on their device);
+        # depth frames are held between camera refreshes.
+        self._depth_held = torch.ones(B, *layout.DEPTH_SHAPE, device=self._sensor_device)
+        self._scan_held = torch.zeros(B, *layout.SCAN_SHAPE, device=self._sensor_device)
+        self.depth_buf = self._depth_held.to(dev)
+        self.scan_buf = self._scan_held.to(dev)
         self.depth_clock = torch.zeros(B, device=dev)
         self.spawn_pos = z(B, 3)
         self.tile_origin_height = z(B)
@@ -186,6 +195,27 @@ class G1TagaEnv(VecEnv):
                              "fields through mujoco.batch and delays the motors through MuJoCo's control history, which "
                              "mujoco_warp does not reset (use sim='c' for stage 2; docs/scale.md)")
         return make_backend(cfg.sim, self.model, num_envs, cfg.decimation, device=cfg.sim_device)
+
+    def _setup_device_sensors(self, cam_cfg: DepthCameraCfg) -> None:
+        import warp as wp  # noqa: PLC0415  (the warp extra; the Warp backend imported it already)
+
+        from taga.envs.sensors.torch_scan import TorchHeightScan  # noqa: PLC0415
+        from taga.envs.sensors.warp_depth import WarpDepthCamera  # noqa: PLC0415
+
+        hm = self.terrain.heightmap
+        self._sensor_device = torch.device(wp.device_to_torch(self.sim.device))
+        self._torch_scan = TorchHeightScan(hm.heights, hm.cell_size, hm.origin, self.scan_offsets,
+                                           samples_per_cell=HFIELD_SAMPLES_PER_CELL, device=self._sensor_device)
+        self._warp_cam = WarpDepthCamera(cam_cfg, hm, device=self.sim.device) if self.depth_cam is not None else None
+        if self._render_pool is not None:  # device frames are rendered in the step's order, no worker thread
+            self._render_pool.shutdown(wait=True)
+            self._render_pool = None
+
+    def _device_cameras(self, ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(n, 3) positions and (n, 3, 3) rotations of the ``ids`` envs' cameras, read on the backend's device."""
+        rows = ids.to(self._sensor_device)
+        pos = self.sim.array("cam_xpos")[rows, 0]
+        return pos, self.sim.array("cam_xmat")[rows, 0].reshape(-1, 3, 3)
 
     def _bind_arrays(self) -> None:
         """The state arrays the env reads on the host (the backend's; live for C, mirrors refreshed by Warp)."""
@@ -577,6 +607,11 @@ class G1TagaEnv(VecEnv):
         if self.depth_cam is None or not bool(due.any()):
             return
         ids = due.cpu().nonzero(as_tuple=False).flatten()
+        if self._device_sensors:  # rendered now, on the device (the poses are read before the resets move them)
+            done = Future()
+            done.set_result(self._warp_cam.render(*self._device_cameras(ids)))
+            self._render_job = (ids, done)
+            return
         np_ids = ids.numpy()
         pos = np.ascontiguousarray(self.np_cam_pos[np_ids, 0], np.float64)
         rot = np.ascontiguousarray(self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), np.float64)
@@ -592,16 +627,24 @@ class G1TagaEnv(VecEnv):
         """
         hm = self.terrain.heightmap
         busy = self._render_job is not None
-        if self._scan_on:
+        if self._scan_on and self._device_sensors:
+            q = self.sim.array("qpos")
+            drift = self.obs_noise.scan_xy_drift() if self.obs_noise is not None else None
+            self._scan_held.copy_(self._torch_scan(q[:, :3], yaw_from_quat(q[:, 3:7].double()), drift=drift))
+            self.scan_buf = self._scan_held.to(self.device, copy=True)
+        elif self._scan_on:
             yaw = yaw_from_quat(torch.from_numpy(self.np_qpos[:, 3:7])).numpy()
             drift = self.obs_noise.scan_xy_drift() if self.obs_noise is not None else None
             height_scan(hm.heights, hm.cell_size, hm.origin, self.np_qpos[:, :3], yaw, self.scan_offsets,
-                        self._scan_cpu.numpy(), drift=drift, parallel=False if busy else None)
-            self.scan_buf = self._scan_cpu.to(self.device, copy=True)
+                        self._scan_held.numpy(), drift=drift, parallel=False if busy else None)
+            self.scan_buf = self._scan_held.to(self.device, copy=True)
         self._reset_frames = None
         if self.depth_cam is None or reset_ids.numel() == 0:
             return
         ids = reset_ids.cpu()
+        if self._device_sensors:
+            self._reset_frames = (ids, self._warp_cam.render(*self._device_cameras(ids)))
+            return
         np_ids = ids.numpy()
         out = self._depth_reset_stage[:len(np_ids)]
         self.depth_cam.render(self.np_cam_pos[np_ids, 0], self.np_cam_mat[np_ids, 0].reshape(-1, 3, 3), out,
@@ -615,20 +658,20 @@ class G1TagaEnv(VecEnv):
         job, self._render_job = self._render_job, None
         rendered = []
         if job is not None:
-            job[1].result()
+            frames = job[1].result()  # a device render returns its frames, the numba one fills _depth_stage
             rendered.append(job[0])
-            self._depth_cpu[job[0]] = torch.from_numpy(self._depth_stage[:len(job[0])])
+            self._depth_held[job[0]] = frames if self._device_sensors else torch.from_numpy(self._depth_stage[:len(job[0])])
         if self._reset_frames is not None:  # after the worker's: a reset env's frame is the one at its new pose
             ids, frames = self._reset_frames
-            self._depth_cpu[ids] = torch.from_numpy(frames)
+            self._depth_held[ids] = torch.as_tensor(frames, device=self._sensor_device)
             rendered.append(ids)
             self._reset_frames = None
         if not rendered:
             return
         if self.cfg.domain_rand.enabled:
             ids = torch.cat(rendered).unique()
-            self._depth_cpu[ids] = degrade_depth(self._depth_cpu[ids], self.rng, self.depth_degrade)
-        self.depth_buf = self._depth_cpu.to(self.device, copy=True)
+            self._depth_held[ids] = degrade_depth(self._depth_held[ids], self.rng, self.depth_degrade)
+        self.depth_buf = self._depth_held.to(self.device, copy=True)
 
     def close(self) -> None:
         """Stop the depth worker thread (the env is unusable afterwards)."""
@@ -752,9 +795,9 @@ class G1TagaEnv(VecEnv):
         for part in ("dr", "obs_noise"):
             if getattr(self, part, None) is not None:
                 ep[part] = getattr(self, part).state_dict()
-        ep["scan"] = cpu(self._scan_cpu)
+        ep["scan"] = cpu(self._scan_held)
         if self.depth_cam is not None:
-            ep["depth"] = cpu(self._depth_cpu)
+            ep["depth"] = cpu(self._depth_held)
         ep["fd_history"] = [torch.from_numpy(a.copy()) for a in self._hist]
         ep["state_buffers"] = torch.from_numpy(self._state_buf.flat.copy())
         ep["mj_state"] = torch.from_numpy(self.sim.get_rows())
@@ -880,11 +923,11 @@ class G1TagaEnv(VecEnv):
             notes.append(f"episode reward sums of {missing} (terms the checkpoint lacks: they start at 0)")
         if extra:
             notes.append(f"the checkpoint's episode reward sums of {extra} (terms not active here)")
-        self._scan_cpu.copy_(ep["scan"])
-        self.scan_buf = self._scan_cpu.to(dev, copy=True)
+        self._scan_held.copy_(ep["scan"])
+        self.scan_buf = self._scan_held.to(dev, copy=True)
         if self.depth_cam is not None:
-            self._depth_cpu.copy_(ep["depth"])
-            self.depth_buf = self._depth_cpu.to(dev, copy=True)
+            self._depth_held.copy_(ep["depth"])
+            self.depth_buf = self._depth_held.to(dev, copy=True)
         for arr, value in zip(self._hist, ep["fd_history"], strict=True):
             np.copyto(arr, value.cpu().numpy())
         np.copyto(self._state_buf.flat, ep["state_buffers"].cpu().numpy())
