@@ -16,6 +16,7 @@ import torch
 
 from taga import distributed
 from taga.envs.g1_env import G1TagaEnv
+from taga.common.subnormals import flush_subnormals
 from taga.envs.physics import BACKENDS, check_sim
 from taga.runner import TagaRunner, TrainingStopped, rank_sidecar
 from taga.tasks import TASKS, apply_overrides, apply_setting, get_task
@@ -128,6 +129,7 @@ def setup_distributed(args) -> distributed.DistInfo | None:
 
 
 def main(argv=None) -> None:
+    flush_subnormals()  # before any thread pool starts (taga/common/subnormals.py: the update ran 2x slower without)
     args = parse_args(argv)
     if args.num_threads:
         torch.set_num_threads(args.num_threads)

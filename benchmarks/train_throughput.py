@@ -171,6 +171,9 @@ def part_costs(runner, batch, repeats: int) -> dict[str, float]:
 
 
 def main() -> None:
+    from taga.common.subnormals import flush_subnormals
+
+    flush_subnormals()  # as train.py does
     p = argparse.ArgumentParser()
     p.add_argument("--iterations", type=int, default=3)
     p.add_argument("--repeats", type=int, default=5)
