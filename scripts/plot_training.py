@@ -23,6 +23,8 @@ COLUMNS = {
     "track_yaw_vel": "Episode_Reward/track_yaw_vel",
     "gait_contact": "Episode_Reward/gait_contact",
     "time_out": "Episode_Termination/time_out",
+    "walked_m": "Episode_Distance/walked_m",
+    "commanded_m": "Episode_Distance/commanded_m",
     "learning_rate": "Loss/learning_rate",
     "lr_min": "Loss/lr_min",
     "lr_max": "Loss/lr_max",

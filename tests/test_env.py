@@ -188,6 +188,12 @@ def test_curriculum_promotes_walkers_and_demotes_stragglers():
     env.sim_steps[:] = 500  # the real episode clock (episode_length_buf may be randomised by rsl-rl)
     env.batch.forward()
     env._state = env._build_state(advance=False)
+    log = {}
+    env._log_episodes(torch.tensor([0, 1]), {}, torch.zeros(2, dtype=torch.bool), log)
+    # the distances the rule compares are logged: walked (4.5 + 0.5) / 2 m; commanded (|c0| 10 s + 10 m) / 2
+    assert abs(float(log["Episode_Distance/walked_m"]) - 2.5) < 1e-4
+    expected = (float(env.commands[0, :2].norm()) * 10.0 + 10.0) / 2
+    assert abs(float(log["Episode_Distance/commanded_m"]) - expected) < 1e-4
     env._curriculum(torch.tensor([0, 1]))
     assert env.levels.tolist() == [4, 2]
     # spawn follows the level: the reset puts each env on a tile of its new row

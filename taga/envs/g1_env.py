@@ -523,6 +523,14 @@ class G1TagaEnv(VecEnv):
             self.levels[ids] = torch.randint(0, max_lvl + 1, (n,), generator=self.rng).to(self.device)
             self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
 
+    def _episode_distances(self, ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(planar distance walked from the spawn point, |commanded planar velocity| x episode duration) [m] of the
+        ``ids`` envs' running episodes: what the curriculum rule compares."""
+        walked = (self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]).norm(dim=-1)
+        # sim_steps, not episode_length_buf: rsl-rl randomises the latter at every learn() (init_at_random_ep_len)
+        commanded = self.commands[ids, :2].norm(dim=-1) * self.sim_steps[ids].float() * self.dt
+        return walked, commanded
+
     def _curriculum(self, ids: torch.Tensor) -> None:
         t = self.terrain
         if not t.curriculum:
@@ -531,9 +539,7 @@ class G1TagaEnv(VecEnv):
             self.levels[ids] = torch.randint(0, t.num_rows, (n,), generator=self.rng).to(self.device)
             self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
             return
-        walked = (self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]).norm(dim=-1)
-        # sim_steps, not episode_length_buf: rsl-rl randomises the latter at every learn() (init_at_random_ep_len)
-        commanded = self.commands[ids, :2].norm(dim=-1) * self.sim_steps[ids].float() * self.dt
+        walked, commanded = self._episode_distances(ids)
         new = t.update_levels(self.levels[ids].cpu().numpy(), walked.cpu().numpy(), commanded.cpu().numpy(), self.np_rng)
         self.levels[ids] = torch.as_tensor(new, device=self.device, dtype=torch.long)
 
@@ -736,6 +742,11 @@ class G1TagaEnv(VecEnv):
             log[f"Episode_Termination/{k}"] = v[ids].float().mean()
         log["Episode_Termination/unstable_physics"] = unstable[ids].float().mean()
         log["Physics/unstable_resets_total"] = torch.tensor(float(self.unstable_count))
+        # how far the ended episodes got against their commands: a policy that survives standing still shows here
+        # (walked ~0) long before the curriculum does (docs/results.md, "the stall, diagnosed")
+        walked, commanded = self._episode_distances(ids)
+        log["Episode_Distance/walked_m"] = walked.mean()
+        log["Episode_Distance/commanded_m"] = commanded.mean()
         if self.terrain.curriculum:
             log["Curriculum/terrain_level"] = self.levels.float().mean()
             hist = torch.bincount(self.levels, minlength=self.terrain.num_rows).float() / self.num_envs
