@@ -306,7 +306,7 @@ def test_warp_env_sensors_run_on_the_backend_device(env_pair):
     from the backend's device arrays: after some steps they equal the numba kernels run on the same state (the
     backend's host mirrors) to float32 rounding."""
     _, w = env_pair
-    assert w._device_sensors and w._render_pool is None and w._scan_held.device == w._sensor_device
+    assert w._on_device and w._render_pool is None and w._scan_held.device == w._sensor_device
     g = torch.Generator().manual_seed(2)
     for _ in range(3):
         w.step(0.3 * torch.randn(4, 29, generator=g))
@@ -322,6 +322,33 @@ def test_warp_env_sensors_run_on_the_backend_device(env_pair):
     depth = w.depth_cam.render(w.np_cam_pos[:, 0], w.np_cam_mat[:, 0].reshape(-1, 3, 3))
     np.testing.assert_allclose(w.depth_buf.numpy(), depth, atol=1e-5)
     assert (depth < 1.0).mean() > 0.2  # the cameras see terrain: the comparison covered hits
+
+
+@needs_warp
+def test_warp_env_state_pass_runs_on_the_backend_device(env_pair):
+    """On the Warp backend the MDP state comes from the torch state pass over the backend's device arrays
+    (taga/envs/state_torch.py): equal, field for field, to the numba kernel run on the backend's host mirrors of
+    the same state with the same history (tests/test_state_torch.py checks the pass itself bit for bit)."""
+    from taga.envs.state_kernel import StateBuffers, derive_state
+
+    _, w = env_pair
+    assert isinstance(w._hist[0], torch.Tensor) and w._hist[0].device == w._sensor_device
+    g = torch.Generator().manual_seed(3)
+    for _ in range(3):
+        w.step(0.3 * torch.randn(4, 29, generator=g))
+    hist = tuple(h.numpy().copy() for h in w._hist)
+    buf = StateBuffers(4, w.model.nbody, w.n_nonfoot, w.n_illegal)
+    buf.support[:] = w._support.numpy()
+    hm = w.terrain.heightmap
+    derive_state((w.np_qpos, w.np_qvel, w.np_sensor, w.np_xpos, w.np_xquat, w.np_site_xpos, w.np_force), np.zeros(4, np.bool_),
+                 w._state_ix, hm.heights, hm.cell_size, hm.origin, w.cfg.terminations.foot_contact_force, w.dt, True, hist, buf)
+    d = w._derive_on_device(True, None)
+    ref = buf.tensors("cpu")
+    for k in ref:
+        torch.testing.assert_close(d[k], ref[k], rtol=1e-6, atol=1e-5, msg=k)
+    for a, b in zip(w._hist, hist):
+        np.testing.assert_allclose(a.numpy(), b, rtol=1e-6, atol=1e-5)
+    assert float(d["contact"].sum()) > 0 and float(d["q"].abs().sum()) > 0
 
 
 @needs_warp

@@ -34,6 +34,7 @@ from taga.envs.physics import PhysicsBackend, make_backend
 from taga.envs.robot import FOOT_BODIES, ILLEGAL_CONTACT_BODIES, OTHER_NONFOOT_BODIES, G1Indices, build_g1_spec, urdf_joint_limits
 from taga.envs.scene import HFIELD_SAMPLES_PER_CELL, SceneTerrain, build_scene_terrain
 from taga.envs.state_kernel import StateBuffers, StateIndex, derive_state
+from taga.envs.state_torch import TorchStateIndex, derive_state_torch
 from taga.envs.sensors import DepthCamera, DepthCameraCfg, DepthDegradeCfg, HeightScanCfg, degrade_depth, height_scan
 from taga.envs.randomization import DomainRandomizer, ObservationNoise, add_ctrl_history
 
@@ -66,7 +67,6 @@ class G1TagaEnv(VecEnv):
         self.sim: PhysicsBackend = self._make_sim(cfg, num_envs)
         self.batch: mujoco.batch.Batch | None = getattr(self.sim, "batch", None)
         """The C backend's batch (None on Warp): the stage-2 randomisation writes its per-env model fields."""
-        self._bind_arrays()
         acc = [np.arange(a, a + n) for a, n, st in zip(self.model.sensor_adr, self.model.sensor_dim, self.model.sensor_needstage)
                if st == mujoco.mjtStage.mjSTAGE_ACC]
         self._acc_sensor_cols = torch.as_tensor(np.concatenate(acc) if acc else np.zeros(0, np.int64), device=self.device)
@@ -120,14 +120,14 @@ class G1TagaEnv(VecEnv):
         self._depth_reset_stage = self.depth_cam.alloc(num_envs) if self.depth_cam is not None else None
         """Frames of the envs reset this step, rendered on the main thread while the worker runs."""
         self._reset_frames = None
-        self._device_sensors = cfg.sim == "warp"
-        """On the Warp backend the height scan (TorchHeightScan) and the depth camera (WarpDepthCamera) read the
-        backend's device arrays and keep their outputs on its device: on a GPU the sensor data never leave it (the
-        state kernel still reads the backend's host mirrors; docs/scale.md). Elsewhere numba kernels on the CPU."""
+        self._on_device = cfg.sim == "warp"
+        """On the Warp backend the state pass (state_torch), the height scan (TorchHeightScan) and the depth camera
+        (WarpDepthCamera) read the backend's device arrays and keep their outputs and history on its device: on a GPU
+        the step's data stay there (docs/scale.md). Elsewhere numba kernels on the CPU."""
         self._sensor_device = torch.device("cpu")
         """Where the held scan and depth frames live (the Warp backend's torch device with device sensors)."""
-        if self._device_sensors:
-            self._setup_device_sensors(cam_cfg)
+        if self._on_device:
+            self._setup_on_device(cam_cfg)
 
         # ---- buffers
         B = num_envs
@@ -147,6 +147,16 @@ class G1TagaEnv(VecEnv):
         self._state_buf = StateBuffers(B, nb_, self.n_nonfoot, self.n_illegal)
         self._state_views = self._state_buf.shared_tensors() if self.device.type == "cpu" else None
         self._ddq_view = torch.from_numpy(self._hist[4]) if self.device.type == "cpu" else None
+        if self._on_device:  # the state pass in torch on the backend's device (taga/envs/state_torch.py)
+            sd = self._sensor_device
+            self._hist = tuple(torch.from_numpy(h).to(sd) for h in self._hist)
+            self._support = torch.zeros(B, device=sd)
+            """The support height the state pass carries (StateBuffers.support on the CPU path)."""
+            self._heights_dev = torch.as_tensor(self.terrain.heightmap.heights, device=sd)
+            self._torch_ix = TorchStateIndex.from_index(self._state_ix, sd)
+            self._dof_adr_dev = torch.as_tensor(np.asarray(self.idx.dof_adr, np.int64), device=sd)
+            self._state_views = None
+            self._ddq_view = self._hist[4] if sd == self.device else None
         self.air_time = z(B, 2)
         self.contact_time = z(B, 2)
         self.last_air_time = z(B, 2)
@@ -196,7 +206,7 @@ class G1TagaEnv(VecEnv):
                              "mujoco_warp does not reset (use sim='c' for stage 2; docs/scale.md)")
         return make_backend(cfg.sim, self.model, num_envs, cfg.decimation, device=cfg.sim_device)
 
-    def _setup_device_sensors(self, cam_cfg: DepthCameraCfg) -> None:
+    def _setup_on_device(self, cam_cfg: DepthCameraCfg) -> None:
         import warp as wp  # noqa: PLC0415  (the warp extra; the Warp backend imported it already)
 
         from taga.envs.sensors.torch_scan import TorchHeightScan  # noqa: PLC0415
@@ -217,16 +227,19 @@ class G1TagaEnv(VecEnv):
         pos = self.sim.array("cam_xpos")[rows, 0]
         return pos, self.sim.array("cam_xmat")[rows, 0].reshape(-1, 3, 3)
 
-    def _bind_arrays(self) -> None:
-        """The state arrays the env reads on the host (the backend's; live for C, mirrors refreshed by Warp)."""
-        h = self.sim.host
-        self.np_qpos, self.np_qvel, self.np_ctrl = h("qpos"), h("qvel"), h("ctrl")
-        self.np_sensor = h("sensordata")
-        self.np_xpos, self.np_xquat = h("xpos"), h("xquat")
-        self.np_force = h("actuator_force")
-        self.np_cam_pos, self.np_cam_mat = h("cam_xpos"), h("cam_xmat")
-        self.np_time = h("time")
-        self.np_site_xpos = h("site_xpos")
+    # The state arrays on the host, read through the backend at every access: live views on the C backend, mirrors
+    # the Warp backend brings up to date when read (its step path reads only the device arrays, copying nothing).
+    np_qpos = property(lambda self: self.sim.host("qpos"))
+    np_qvel = property(lambda self: self.sim.host("qvel"))
+    np_ctrl = property(lambda self: self.sim.host("ctrl"))
+    np_sensor = property(lambda self: self.sim.host("sensordata"))
+    np_xpos = property(lambda self: self.sim.host("xpos"))
+    np_xquat = property(lambda self: self.sim.host("xquat"))
+    np_force = property(lambda self: self.sim.host("actuator_force"))
+    np_cam_pos = property(lambda self: self.sim.host("cam_xpos"))
+    np_cam_mat = property(lambda self: self.sim.host("cam_xmat"))
+    np_time = property(lambda self: self.sim.host("time"))
+    np_site_xpos = property(lambda self: self.sim.host("site_xpos"))
 
     def _action_scale(self) -> torch.Tensor:
         scale = torch.full((g1.NUM_JOINTS,), self.cfg.action_scale, device=self.device)
@@ -277,10 +290,13 @@ class G1TagaEnv(VecEnv):
         reset since physics last ran (their acceleration-stage sensors read 0, see ``_acc_sensor_cols``).
         """
         B = self.num_envs
+        hm = self.terrain.heightmap
+        if self._on_device:
+            d = self._derive_on_device(advance, reset_ids)
+            return self._state_from(d, advance)
         reset_mask = np.zeros(B, np.bool_)
         if reset_ids is not None:
             reset_mask[reset_ids.cpu().numpy()] = True
-        hm = self.terrain.heightmap
         derive_state((self.np_qpos, self.np_qvel, self.np_sensor, self.np_xpos, self.np_xquat, self.np_site_xpos, self.np_force),
                      reset_mask, self._state_ix, hm.heights, hm.cell_size, hm.origin, self.cfg.terminations.foot_contact_force,
                      self.dt, advance, self._hist, self._state_buf)
@@ -288,10 +304,30 @@ class G1TagaEnv(VecEnv):
         # them, and nothing reads a step's state after the next build (the observations are new tensors, the gait
         # timers keep their own); elsewhere one copy moves it to the device.
         d = self._state_views if self._state_views is not None else self._state_buf.tensors(self.device)
+        return self._state_from(d, advance)
+
+    _STATE_ARRAYS = ("qpos", "qvel", "sensordata", "xpos", "xquat", "site_xpos", "actuator_force")
+    """The backend arrays the state pass reads, in derive_state's order."""
+
+    def _derive_on_device(self, advance: bool, reset_ids: torch.Tensor | None) -> dict:
+        """The state pass on the Warp backend's device, reading its arrays (no host copy), as tensors on the env's
+        device."""
+        sd = self._sensor_device
+        mask = torch.zeros(self.num_envs, dtype=torch.bool, device=sd)
+        if reset_ids is not None:
+            mask[reset_ids.to(sd)] = True
+        hm = self.terrain.heightmap
+        d = derive_state_torch(tuple(self.sim.array(n) for n in self._STATE_ARRAYS), mask, self._torch_ix,
+                               self._heights_dev, hm.cell_size, hm.origin, self.cfg.terminations.foot_contact_force,
+                               self.dt, advance, self._hist, self._support)
+        return d if sd == self.device else {k: v.to(self.device) for k, v in d.items()}
+
+    def _state_from(self, d: dict, advance: bool) -> MdpState:
+        """The MdpState (and the tensors beside it) from the state pass's fields ``d``."""
         contact = d["contact"] > 0.5
         if advance:
             self._update_gait_timers(contact)
-        ddq = self._ddq_view if self._ddq_view is not None else torch.from_numpy(self._hist[4]).to(self.device)
+        ddq = self._ddq_view if self._ddq_view is not None else torch.as_tensor(self._hist[4]).to(self.device)
         grav, pen = d["grav"], d["pen"]
         pelvis_pos = d["pelvis_pos"]
         state = MdpState(
@@ -471,9 +507,14 @@ class G1TagaEnv(VecEnv):
     # ------------------------------------------------------------------------------ actions
 
     def _unstable(self) -> torch.Tensor:
-        qpos, qvel = self.np_qpos, self.np_qvel
-        bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
-        bad |= np.abs(qvel).max(axis=1) > self.cfg.max_joint_vel_sane
+        if self._on_device:  # read on the backend's device: only the per-env flags come to the host
+            q, v = self.sim.array("qpos"), self.sim.array("qvel")
+            bad_t = ~torch.isfinite(q).all(dim=1) | ~torch.isfinite(v).all(dim=1)
+            bad = (bad_t | (v.abs().amax(dim=1) > self.cfg.max_joint_vel_sane)).cpu().numpy()
+        else:
+            qpos, qvel = self.np_qpos, self.np_qvel
+            bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+            bad |= np.abs(qvel).max(axis=1) > self.cfg.max_joint_vel_sane
         if self.sim.restarts_unstable:
             # C MuJoCo resets a sim whose state blew up (its 'simulation is unstable' warning) and restarts its
             # clock: a sim clock behind the env's episode clock gives that away.
@@ -580,11 +621,17 @@ class G1TagaEnv(VecEnv):
         # overlaps with the reward pass, rather than all envs on 3 steps of 5 and none on the other 2.
         self.depth_clock[ids] = (torch.rand(n, generator=self.rng) * self.depth_period).to(dev)
         last_pos, last_vel, body_acc, last_dq, ddq = self._hist
-        last_pos[np_ids] = self.np_xpos[np_ids]
-        last_vel[np_ids] = 0.0
-        body_acc[np_ids] = 0.0
-        ddq[np_ids] = 0.0
-        last_dq[np_ids] = self.np_qvel[np_ids][:, self.idx.dof_adr]
+        if self._on_device:  # the history lives on the backend's device: fill it from the backend's arrays
+            rows = ids.to(self._sensor_device)
+            last_pos[rows] = self.sim.array("xpos")[rows].float()
+            last_dq[rows] = self.sim.array("qvel")[rows][:, self._dof_adr_dev].float()
+            last_vel[rows], body_acc[rows], ddq[rows] = 0.0, 0.0, 0.0
+        else:
+            last_pos[np_ids] = self.np_xpos[np_ids]
+            last_vel[np_ids] = 0.0
+            body_acc[np_ids] = 0.0
+            ddq[np_ids] = 0.0
+            last_dq[np_ids] = self.np_qvel[np_ids][:, self.idx.dof_adr]
         # proprio_hist is not cleared here: the last observation handed out is a view of it (rsl-rl still holds
         # it); _compute_obs builds a new history and fills the reset envs' rows with their first frame.
         self._fresh[ids] = True
@@ -613,7 +660,7 @@ class G1TagaEnv(VecEnv):
         if self.depth_cam is None or not bool(due.any()):
             return
         ids = due.cpu().nonzero(as_tuple=False).flatten()
-        if self._device_sensors:  # rendered now, on the device (the poses are read before the resets move them)
+        if self._on_device:  # rendered now, on the device (the poses are read before the resets move them)
             done = Future()
             done.set_result(self._warp_cam.render(*self._device_cameras(ids)))
             self._render_job = (ids, done)
@@ -633,7 +680,7 @@ class G1TagaEnv(VecEnv):
         """
         hm = self.terrain.heightmap
         busy = self._render_job is not None
-        if self._scan_on and self._device_sensors:
+        if self._scan_on and self._on_device:
             q = self.sim.array("qpos")
             drift = self.obs_noise.scan_xy_drift() if self.obs_noise is not None else None
             self._scan_held.copy_(self._torch_scan(q[:, :3], yaw_from_quat(q[:, 3:7].double()), drift=drift))
@@ -648,7 +695,7 @@ class G1TagaEnv(VecEnv):
         if self.depth_cam is None or reset_ids.numel() == 0:
             return
         ids = reset_ids.cpu()
-        if self._device_sensors:
+        if self._on_device:
             self._reset_frames = (ids, self._warp_cam.render(*self._device_cameras(ids)))
             return
         np_ids = ids.numpy()
@@ -666,7 +713,7 @@ class G1TagaEnv(VecEnv):
         if job is not None:
             frames = job[1].result()  # a device render returns its frames, the numba one fills _depth_stage
             rendered.append(job[0])
-            self._depth_held[job[0]] = frames if self._device_sensors else torch.from_numpy(self._depth_stage[:len(job[0])])
+            self._depth_held[job[0]] = frames if self._on_device else torch.from_numpy(self._depth_stage[:len(job[0])])
         if self._reset_frames is not None:  # after the worker's: a reset env's frame is the one at its new pose
             ids, frames = self._reset_frames
             self._depth_held[ids] = torch.as_tensor(frames, device=self._sensor_device)
@@ -809,7 +856,9 @@ class G1TagaEnv(VecEnv):
         ep["scan"] = cpu(self._scan_held)
         if self.depth_cam is not None:
             ep["depth"] = cpu(self._depth_held)
-        ep["fd_history"] = [torch.from_numpy(a.copy()) for a in self._hist]
+        ep["fd_history"] = [torch.as_tensor(a).detach().to("cpu", copy=True) for a in self._hist]
+        if self._on_device:  # the carried support height lives on the device; the other fields are rebuilt
+            self._state_buf.support[:] = self._support.cpu().numpy()
         ep["state_buffers"] = torch.from_numpy(self._state_buf.flat.copy())
         ep["mj_state"] = torch.from_numpy(self.sim.get_rows())
         ep["model_fields"] = {} if self.batch is None else {
@@ -940,8 +989,13 @@ class G1TagaEnv(VecEnv):
             self._depth_held.copy_(ep["depth"])
             self.depth_buf = self._depth_held.to(dev, copy=True)
         for arr, value in zip(self._hist, ep["fd_history"], strict=True):
-            np.copyto(arr, value.cpu().numpy())
+            if isinstance(arr, torch.Tensor):
+                arr.copy_(value)
+            else:
+                np.copyto(arr, value.cpu().numpy())
         np.copyto(self._state_buf.flat, ep["state_buffers"].cpu().numpy())
+        if self._on_device:
+            self._support.copy_(torch.from_numpy(self._state_buf.support.copy()))
         obs = {k: v.to(dev, copy=True) for k, v in ep["obs"].items()}
         for k in ep["obs_aliases"]:
             obs[k] = self._OBS_ALIASES[k][1](self)

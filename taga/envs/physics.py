@@ -13,8 +13,9 @@ plus per-env model fields for domain randomisation.
 * ``WarpBackend`` runs ``mujoco_warp`` (``put_model`` / ``put_data(nworld=num_envs)`` / ``step``) on a warp
   device, ``"cuda:N"`` or ``"cpu"`` (mujoco_warp 4.0 runs on warp's CPU device too: slowly, but enough for
   the agreement tests). ``array`` gives torch tensors sharing the warp arrays' memory (``wp.to_torch``), on the
-  warp device; ``host`` gives float64 numpy mirrors in the C backend's shapes, refreshed after every step and
-  reset, which the env's state kernel reads. ``mujoco_warp`` and ``warp`` are imported when a WarpBackend is
+  warp device; ``host`` gives float64 numpy mirrors in the C backend's shapes, refreshed by ``host`` itself
+  after a step or reset (so a caller that reads only the device arrays, as G1TagaEnv's step does on Warp, copies
+  nothing to the host). ``mujoco_warp`` and ``warp`` are imported when a WarpBackend is
   built (``pip install .[warp]``).
 
 Stage semantics, identical in both: after ``step`` the position- and velocity-dependent fields and sensors
@@ -69,9 +70,10 @@ class PhysicsBackend(ABC):
 
     @abstractmethod
     def host(self, name: str) -> np.ndarray:
-        """The (num_envs, ...) float64 numpy array of state field ``name`` as the env reads it on the host, in
-        ``mujoco.batch.Batch.bind``'s shapes: live (C) or a mirror refreshed after every step and reset (Warp).
-        Writing it changes the simulation only in the C backend: use ``step`` / ``reset`` / ``set_rows``."""
+        """The (num_envs, ...) float64 numpy array of state field ``name`` on the host, in ``mujoco.batch.Batch.bind``'s
+        shapes: live (C), or a mirror brought up to date by this call (Warp: read it through ``host`` after every step
+        or reset, do not keep it). Writing it changes the simulation only in the C backend: use ``step`` /
+        ``reset`` / ``set_rows``."""
 
     @abstractmethod
     def get_rows(self) -> np.ndarray:
@@ -264,10 +266,12 @@ class WarpBackend(PhysicsBackend):
         tested, and without the per-kernel launch cost: 5x faster per step on warp's CPU device, measured)."""
         self._graph = None
         self._vel_stages()
-        self._pull()
+        self._stale = True
 
     def _pull(self) -> None:
-        """Copy the state arrays into the host mirrors (on CUDA one device-to-host copy per array)."""
+        """Copy the state arrays into the host mirrors (on CUDA one device-to-host copy per array). Done lazily, by
+        ``host`` after a step or reset made them stale: a caller that reads only the device arrays copies nothing."""
+        self._stale = False
         for name, t in self._t.items():
             h = self._host[name]
             h[...] = t.detach().reshape(h.shape).cpu().numpy()
@@ -287,14 +291,14 @@ class WarpBackend(PhysicsBackend):
         wp = self._wp
         if not self.graph:
             self._substeps()
-            self._pull()
+            self._stale = True
             return
         if self._graph is None:  # captured once: the graph reads and writes the same arrays every replay
             with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
                 self._substeps()
             self._graph = cap.graph
         wp.capture_launch(self._graph)
-        self._pull()
+        self._stale = True
 
     def _substeps(self) -> None:
         with self._wp.ScopedDevice(self.device):
@@ -325,7 +329,7 @@ class WarpBackend(PhysicsBackend):
         # the position / velocity stages are pure functions of (qpos, qvel, model): recomputing them for the
         # other worlds leaves their values as they were
         self._vel_stages()
-        self._pull()
+        self._stale = True
 
     _ROWS = ("time", "qpos", "qvel", "ctrl")
     """The integration state ``get_rows`` saves, followed by the solver's warm start (no act: na = 0)."""
@@ -347,11 +351,13 @@ class WarpBackend(PhysicsBackend):
         for t, p in zip([self._t[n] for n in self._ROWS] + [self._warmstart], parts):
             t[...] = torch.as_tensor(p, dtype=t.dtype).reshape(t.shape).to(t.device)
         self._vel_stages()
-        self._pull()
+        self._stale = True
 
     def host(self, name: str) -> np.ndarray:
         if name not in self._host:
             raise KeyError(f"unknown state array {name!r}; one of {STATE_FIELDS}")
+        if self._stale:
+            self._pull()
         return self._host[name]
 
     def array(self, name: str):
