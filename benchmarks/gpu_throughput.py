@@ -14,7 +14,7 @@ the feet, no falls, no resets (a training rollout's resets and falls are not in 
 
 PPO iteration: ``TagaRunner.learn`` for one iteration of g1_taga with ``--ppo_envs`` envs, the update on the CUDA
 device (after a warm-up iteration), twice: the env on the Warp backend (``sim="warp"``: physics, scan and depth
-on the GPU, the state pass on the host, docs/scale.md) and on C MuJoCo on the CPU's threads. Each line splits the
+on the GPU with the state pass, docs/scale.md) and on C MuJoCo on the CPU's threads. Each line splits the
 measured time into collection and update (``alg.update``).
 
 Without CUDA it prints that and exits 0 (``--device cpu`` runs the same code on warp's CPU device: a smoke test

@@ -1,13 +1,13 @@
 """Cost of the TAGA policy networks on CPU: parameters, ONNX Runtime latency, PPO training cost per sample.
 
-Usage: python benchmarks/policy_cost.py [--threads 1] [--minibatch 307] [--repeats 15] [--no-update] [--no-onnx]
+Usage: python benchmarks/policy_cost.py [--threads 1] [--minibatch N] [--repeats 15] [--no-update] [--no-onnx]
 
 Prints, for every actor variant, the parameter count, the batch-1 forward latency in ONNX Runtime on one thread
 (median over many runs) and the forward+backward time per sample of a PPO-style loss at a PPO minibatch size;
-TAGA and FullScan are timed interleaved in the same process. With the default training config (64 envs x 24 steps,
-10 minibatches, 5 epochs, symmetry augmentation doubling each minibatch) a minibatch holds 2 * 1536 / 10 = 307
-samples and an update processes 1536 * 2 * 5 = 15360 samples in 50 optimizer steps; unless --no-update, that update
-(actor + critic forward, backward, Adam step) is timed for TAGA and FullScan. The last line is exactly
+TAGA and FullScan are timed interleaved in the same process. The minibatch and the update's step count follow
+g1_taga's CPU training config (``taga.tasks``: 128 envs x 24 steps, 4 mini-batches, 5 epochs, symmetry augmentation
+doubling each mini-batch: 2 * 3072 / 4 = 1536 samples per mini-batch, 20 optimizer steps per update); unless
+--no-update, that update (actor + critic forward, backward, Adam step) is timed for TAGA and FullScan. The last line is exactly
 ``ratio <TAGA / FullScan forward+backward time per sample>``.
 """
 
@@ -114,16 +114,28 @@ def ppo_update_time(actor: TagaActor, critic: TagaCritic, minibatch: int, steps:
     return time.perf_counter() - t0
 
 
+def training_layout() -> tuple[int, int]:
+    """(mirrored samples per mini-batch, optimizer steps per update) of g1_taga's CPU training config."""
+    from taga.tasks import G1_TAGA_CPU_NUM_ENVS, get_task
+
+    alg = get_task("g1_taga").train["algorithm"]
+    rows = G1_TAGA_CPU_NUM_ENVS * get_task("g1_taga").train["num_steps_per_env"]
+    return 2 * rows // alg["num_mini_batches"], alg["num_mini_batches"] * alg["num_learning_epochs"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--minibatch", type=int, default=307)
+    ap.add_argument("--minibatch", type=int, default=None, help="default: g1_taga's CPU training mini-batch (mirrored)")
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--ort-runs", type=int, default=500)
     ap.add_argument("--no-update", action="store_true")
     ap.add_argument("--no-onnx", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    minibatch, update_steps = training_layout()
+    if args.minibatch is None:
+        args.minibatch = minibatch
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, minibatch {args.minibatch}")
 
     obs = make_obs(args.minibatch)
@@ -171,7 +183,7 @@ def main() -> None:
     print(f"  {'critic':14s} {crit_t / args.minibatch * 1e6:8.1f} us/sample  ({crit_t * 1e3:7.1f} ms/minibatch)")
 
     if not args.no_update:
-        steps = 50
+        steps = update_steps
         print(f"\nPPO update: {steps} steps x {args.minibatch} samples (actor + critic, Adam), {args.threads} thread(s)")
         for v in ("taga", "fullscan"):
             c = TagaCritic(obs, groups("taga"), "critic", 1, obs_normalization=True)
