@@ -455,7 +455,8 @@ class G1TagaEnv(VecEnv):
             targets = targets + self._gait_prior()
         if self.dr is not None:
             self.dr.push(self.dt)
-        self.sim.step(targets.to("cpu", torch.float64).numpy())
+        # the targets go to the backend as they are on Warp (no host round trip), as float64 numpy to C MuJoCo
+        self.sim.step(targets if self._on_device else targets.to("cpu", torch.float64).numpy())
         self.episode_length_buf += 1
         self.sim_steps += 1
         if self.cfg.gait_period_s > 0:
