@@ -76,6 +76,8 @@ def plot(runs: dict[str, list[dict]], out: str, samples_per_it: dict[str, int]) 
     panels = [("episode_length", "mean episode length [steps]"), ("reward", "mean episode reward"),
               ("track_lin_vel", "track_lin_vel [reward/s]"), ("track_yaw_vel", "track_yaw_vel [reward/s]"),
               ("lr_max", "learning rate (max over update)")]
+    if any("walked_m" in r for rows in runs.values() for r in rows):  # runs whose env logged Episode_Distance
+        panels.insert(2, ("walked_m", "walked per ended episode [m]"))
     fig, axes = plt.subplots(len(panels), 2, figsize=(11, 3.0 * len(panels)), squeeze=False)
     for i, (key, label) in enumerate(panels):
         for name, rows in runs.items():
