@@ -60,6 +60,19 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+
+def _with_randperm(batches, randperm):
+    """Yield rsl-rl's mini-batches with ``torch.randperm`` replaced by ``randperm`` while the generator draws its
+    permutation (on its first step), restored before anything else runs."""
+    original = torch.randperm
+    torch.randperm = randperm
+    try:
+        first = next(batches)
+    finally:
+        torch.randperm = original
+    yield first
+    yield from batches
+
 def tiny_task(name: str):
     from taga.tasks import apply_overrides, get_task
 
@@ -111,20 +124,13 @@ def record_first_update(alg) -> dict:
         samples = {"policy": [], "reference": []}
 
         def recording_generator(num_mini_batches, num_epochs):
-            batches = generator(num_mini_batches, num_epochs)
             randperm = torch.randperm
 
             def spy(*args, **kwargs):
                 rec["perm"] = randperm(*args, **kwargs)
                 return rec["perm"]
 
-            torch.randperm = spy  # the generator draws its permutation on its first step
-            try:
-                first = next(batches)
-            finally:
-                torch.randperm = randperm
-            yield first
-            yield from batches
+            yield from _with_randperm(generator(num_mini_batches, num_epochs), spy)
 
         def spying(store, fn):
             def call(*args, **kwargs):
@@ -351,15 +357,7 @@ def union_update(name: str, recs: list[dict]):
     generator = st.mini_batch_generator
 
     def union_generator(num_mini_batches, num_epochs):
-        randperm = torch.randperm
-        torch.randperm = lambda *args, **kwargs: perm.clone()
-        batches = generator(num_mini_batches, num_epochs)
-        try:
-            first = next(batches)
-        finally:
-            torch.randperm = randperm
-        yield first
-        yield from batches
+        yield from _with_randperm(generator(num_mini_batches, num_epochs), lambda *args, **kwargs: perm.clone())
 
     st.mini_batch_generator = union_generator
     if alg.discriminator is not None:

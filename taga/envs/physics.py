@@ -31,6 +31,7 @@ from abc import ABC, abstractmethod
 import mujoco
 import mujoco.batch
 import numpy as np
+import torch
 
 #: the state arrays every backend exposes, (num_envs, ...) each; names as in MjData
 STATE_FIELDS = ("qpos", "qvel", "ctrl", "sensordata", "xpos", "xquat", "site_xpos", "cam_xpos", "cam_xmat",
@@ -285,8 +286,6 @@ class WarpBackend(PhysicsBackend):
             mjw.sensor_vel(self.m, self.d)
 
     def step(self, ctrl) -> None:
-        import torch
-
         self._t["ctrl"][:] = torch.as_tensor(ctrl, dtype=self._t["ctrl"].dtype).to(self._t["ctrl"].device)
         wp = self._wp
         if not self.graph:
@@ -311,8 +310,6 @@ class WarpBackend(PhysicsBackend):
         self._wp.synchronize_device(self.device)
 
     def reset(self, ids, qpos, qvel, ctrl, before_forward=None) -> None:
-        import torch
-
         if before_forward is not None:
             raise NotImplementedError("WarpBackend.reset writes no per-env model fields (before_forward): the stage-2 "
                                       "randomisation runs on the C backend")
@@ -336,13 +333,9 @@ class WarpBackend(PhysicsBackend):
 
     def get_rows(self) -> np.ndarray:
         cols = [self._t[n].detach().reshape(self.num_envs, -1) for n in self._ROWS] + [self._warmstart.detach()]
-        import torch
-
         return torch.cat([c.double() for c in cols], dim=1).cpu().numpy()
 
     def set_rows(self, rows) -> None:
-        import torch
-
         widths = [1, self.model.nq, self.model.nv, self.model.nu, self.model.nv]
         rows = np.asarray(rows, np.float64)
         if rows.shape != (self.num_envs, sum(widths)):
