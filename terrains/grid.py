@@ -25,7 +25,7 @@ from terrains.perturbations import (
     TerrainPerturbationCfg, perturb_tile, perturbation_rng, roughness_field, roughness_weight,
 )
 from terrains.sub_terrains import (
-    TERRAIN_FUNCTIONS, TYPE_NAMES, SubTerrain, SubTerrainCfg, default_sub_terrain_cfgs, tile_cells, to_cells,
+    TERRAIN_FUNCTIONS, TYPE_NAMES, SubTerrain, SubTerrainCfg, default_sub_terrain_cfgs, flat, tile_cells, to_cells,
 )
 
 DEFAULT_PROPORTIONS: dict[str, float] = {
@@ -66,9 +66,20 @@ class TerrainGridCfg:
     """Sampling proportion of each type (normalised); a column share of the grid."""
     sub_terrains: dict[str, SubTerrainCfg] = field(default_factory=default_sub_terrain_cfgs)
     """Per-type configs (keys are names in ``terrains.TERRAIN_FUNCTIONS``)."""
+    pit_free_rows: int = 1
+    """Lowest curriculum rows on which the pit types (``PIT_TYPES``: gaps, stepping stones, beams) are flat
+    ground; the column keeps its type, so its level is still counted as that type's. A departure from the paper
+    (docs/paper_map.md): at difficulty 0 those tiles already have a -1.5 m pit 0-5 cm past the spawn pad (a
+    0.10 m gap, stones with 5 cm edge gaps, a 1 m beam), and a policy that had just learned to walk on flat
+    ground fell into them and was taught to stand (docs/results.md, "TAGA over the terrains" 2d). 0 keeps
+    every row as the paper's interpolation."""
     perturbation: TerrainPerturbationCfg = field(default_factory=TerrainPerturbationCfg)
     """Stage-2 terrain perturbations (Perlin roughness, gap-edge transitions, edge obstacles); off unless
     ``perturbation.enabled``."""
+
+
+PIT_TYPES: tuple[str, ...] = ("gaps", "stepping_stones", "beams")
+"""Types whose courses are pits with a finite floor: where a misstep is a fall."""
 
 
 def flat_grid_cfg(**overrides) -> TerrainGridCfg:
@@ -297,6 +308,8 @@ def generate_grid(cfg: TerrainGridCfg | None = None, seed: int = 0) -> TerrainMa
     cfg = cfg or TerrainGridCfg()
     if cfg.num_rows < 1:
         raise ValueError(f"num_rows must be at least 1, got {cfg.num_rows}")
+    if cfg.pit_free_rows < 0:
+        raise ValueError(f"pit_free_rows must be at least 0, got {cfg.pit_free_rows}")
     columns = allocate_columns(cfg.proportions, cfg.num_cols)
     missing = sorted(set(columns) - set(cfg.sub_terrains))
     if missing:
@@ -315,7 +328,11 @@ def generate_grid(cfg: TerrainGridCfg | None = None, seed: int = 0) -> TerrainMa
     for r in range(rows):
         row_tiles, row_weights = [], []
         for k, name in enumerate(columns):
-            t = TERRAIN_FUNCTIONS[name](float(diff[r]), tile_rng(seed, r, k), sub_cfgs[name])
+            if r < cfg.pit_free_rows and name in PIT_TYPES:
+                t = flat(float(diff[r]), tile_rng(seed, r, k), sub_cfgs[name])
+                t.params["pit_free"] = name
+            else:
+                t = TERRAIN_FUNCTIONS[name](float(diff[r]), tile_rng(seed, r, k), sub_cfgs[name])
             if pert.enabled:
                 perturb_tile(t, pert, perturbation_rng(seed, r, k))
             if rough:

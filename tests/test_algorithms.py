@@ -344,6 +344,8 @@ def test_amp_pairs_never_use_a_post_reset_state():
     dones = torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
     rewards = torch.randn(env.num_envs)
     extras = {"time_outs": torch.zeros(env.num_envs), "terminal_amp": terminal}
+    assert alg.amp_gate == 0.0  # the walk gate keeps the style reward off until the policy walks
+    alg.amp_gate = 0.7
     with torch.inference_mode():
         alg.act(obs0)
         alg.process_env_step(obs1, rewards, dones, extras)
@@ -352,13 +354,54 @@ def test_amp_pairs_never_use_a_post_reset_state():
     torch.testing.assert_close(pairs[:, :AMP_DIM], obs0["amp"])
     torch.testing.assert_close(pairs[done, AMP_DIM:], terminal[done])
     torch.testing.assert_close(pairs[~done, AMP_DIM:], obs1["amp"][~done])
-    # r~ = r_env + eta r_AMP went into the storage
-    expected = rewards + alg.amp_cfg.reward_coef * alg.discriminator.style_reward(pairs)
+    # r~ = r_env + eta g r_AMP went into the storage
+    expected = rewards + alg.amp_cfg.reward_coef * 0.7 * alg.discriminator.style_reward(pairs)
     torch.testing.assert_close(alg.storage.rewards[0, :, 0], expected)
     # a reset without the terminal state is refused
     with torch.inference_mode(), pytest.raises(KeyError, match="terminal_amp"):
         alg.act(obs1)
         alg.process_env_step(obs0, rewards, dones, {"time_outs": torch.zeros(env.num_envs)})
+
+
+def test_walk_gate_follows_the_walked_share_of_the_commanded_distance():
+    alg, env, _ = make_alg()
+    cfg = alg.amp_cfg  # walk_gate 0.5, momentum 0.9
+    dones = torch.tensor([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+
+    def rollout_with(walked: float, commanded: float, steps: int = 2) -> dict:
+        for _ in range(steps):
+            with torch.inference_mode():
+                obs = random_obs(env.num_envs)
+                alg.act(obs)
+                log = {"Episode_Distance/walked_m": torch.tensor(walked), "Episode_Distance/commanded_m": torch.tensor(commanded)}
+                extras = {"time_outs": torch.zeros(env.num_envs), "terminal_amp": torch.randn(env.num_envs, AMP_DIM), "log": log}
+                alg.process_env_step(random_obs(env.num_envs), torch.zeros(env.num_envs), dones, extras)
+        alg.storage.clear()
+        sums = alg._walk_sums.clone()
+        alg._update_walk_gate()
+        return sums
+
+    sums = rollout_with(1.0, 4.0)  # rho = 0.25: target min(1, 0.25 / 0.5) = 0.5
+    torch.testing.assert_close(sums, torch.tensor([4.0, 16.0]))  # 2 steps x 2 ended episodes
+    assert alg.amp_gate == pytest.approx((1 - cfg.walk_gate_momentum) * 0.5)
+    g = alg.amp_gate
+    rollout_with(6.0, 4.0)  # rho = 1.5: target capped at 1
+    assert alg.amp_gate == pytest.approx(cfg.walk_gate_momentum * g + (1 - cfg.walk_gate_momentum))
+    g = alg.amp_gate
+    rollout_with(0.0, 0.0)  # nothing commanded: the gate holds
+    assert alg.amp_gate == g
+    # saved and loaded with the learner
+    saved = alg.save()
+    assert saved["amp_gate"] == pytest.approx(g)
+    other, _, _ = make_alg()
+    other.load(saved, None, strict=True)
+    assert other.amp_gate == pytest.approx(g)
+    # walk_gate None: the paper's fixed eta
+    cfg_fixed = train_cfg()
+    cfg_fixed["algorithm"]["amp_cfg"] = small_amp_cfg(walk_gate=None)
+    cfg_fixed["multi_gpu"] = None
+    fixed = TagaPPO.construct_algorithm(env.get_observations(), env, cfg_fixed, "cpu")
+    assert fixed.amp_gate == 1.0
 
 
 # ----------------------------------------------------------------------------------------------- TagaPPO
@@ -378,7 +421,7 @@ def test_update_end_to_end_reports_every_term():
     loss = alg.update()
     expected = {
         "surrogate", "value", "entropy", "symmetry", "con", "roi", "gate_entropy",
-        "amp_disc", "amp_grad_pen", "disc_acc_policy", "disc_acc_expert", "amp_reward",
+        "amp_disc", "amp_grad_pen", "disc_acc_policy", "disc_acc_expert", "amp_reward", "amp_gate",
     } | KL_TRACE_KEYS  # fmt: skip
     assert set(loss) == expected
     assert loss["kl_first"] == 0.0  # the first mini-batch is measured before any gradient step

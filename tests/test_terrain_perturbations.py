@@ -48,10 +48,12 @@ def obstacles_only():
 
 
 def tiles_of(m: T.TerrainMap, name: str):
+    """(row, col) of the tiles built as type ``name`` (pit-free rows of a pit type are flat tiles)."""
     k = m.type_names.index(name)
     for col in np.flatnonzero(m.column_type == k):
         for r in range(m.num_rows):
-            yield r, int(col)
+            if m.params[r][col]["type"] == name:
+                yield r, int(col)
 
 
 def autocorrelation(n: np.ndarray, lag: int) -> float:

@@ -340,6 +340,29 @@ def test_grid_tiles_are_the_sub_terrains_in_place(grid):
         assert m.params[r][k]["type"] == name
 
 
+def test_pit_free_rows_make_level_zero_of_the_pit_types_flat(grid):
+    m = grid  # the default pit_free_rows = 1
+    cols = [m.type_names[i] for i in m.column_type]
+    pit_cols = [k for k, n in enumerate(cols) if n in T.PIT_TYPES]
+    assert {cols[k] for k in pit_cols} == {"gaps", "stepping_stones", "beams"}
+    for k in pit_cols:
+        assert np.all(m.heights[m.tile_slices(0, k)] == 0.0)  # no pit anywhere on the tile
+        assert m.params[0][k]["type"] == "flat" and m.params[0][k]["pit_free"] == cols[k]
+        assert m.tile_type[0, k] == m.tile_type[1, k]  # the column keeps its type for the curriculum
+        assert m.heights[m.tile_slices(1, k)].min() == FLOOR  # row 1 is the paper's geometry again
+        assert m.params[1][k]["type"] == cols[k]
+    for k in set(range(m.num_cols)) - set(pit_cols):  # the other types keep their difficulty-0 tile
+        t = T.TERRAIN_FUNCTIONS[cols[k]](0.0, T.tile_rng(7, 0, k), T.default_sub_terrain_cfgs()[cols[k]])
+        assert np.array_equal(m.heights[m.tile_slices(0, k)], t.heights)
+    # pit_free_rows = 0: the paper's interpolation on row 0 too (a 0.10 m gap over the -1.5 m floor)
+    paper = T.generate_grid(T.TerrainGridCfg(num_rows=2, num_cols=20, pit_free_rows=0), seed=7)
+    k = cols.index("gaps")
+    assert paper.params[0][k]["type"] == "gaps" and paper.params[0][k]["gap_width"] == pytest.approx(0.10)
+    assert paper.heights[paper.tile_slices(0, k)].min() == FLOOR
+    with pytest.raises(ValueError, match="pit_free_rows"):
+        T.generate_grid(T.TerrainGridCfg(num_rows=2, pit_free_rows=-1))
+
+
 def test_lookup_convention(grid):
     """heights[floor((x - x0) / c), floor((y - y0) / c)], ix along x: the first 1.3 m gap of the hardest gaps
     tile starts exactly at the spawn pad's far edge, 2.0 m past the tile's -x edge, across the whole width."""

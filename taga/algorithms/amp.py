@@ -33,6 +33,18 @@ class AmpCfg(DictConfig):
     """eta: r~ = r_env + eta * r_AMP per policy step. The env scales its reward weights by dt = 0.02 s, so 0.04 is
     a weight of 2.0 in the units of the paper's reward table (the paper leaves eta open)."""
 
+    walk_gate: float | None = 0.5
+    """Style-reward gate: the reward is r_env + eta g r_AMP with g = min(1, rho / walk_gate), rho the distance the
+    ended episodes walked over the distance their commands asked for (sums over a rollout, smoothed by
+    walk_gate_momentum). g starts at 0, so the style term counts only once the policy walks; 0.5 matches the
+    curriculum's demotion rule (walked < half the commanded distance). None: g = 1 always, the paper's fixed eta.
+    A departure from the paper (docs/paper_map.md): at the full eta from the start, with the default set's
+    standing clip rated as expert motion, the policy stood still for 451 iterations and walked within 250 once
+    the style reward was off (docs/results.md, "TAGA over the terrains" 2c)."""
+
+    walk_gate_momentum: float = 0.9
+    """Exponential smoothing of the gate across rollouts: g <- m g + (1 - m) min(1, rho / walk_gate)."""
+
     motion_dir: str | None = None
     """Reference motion: a directory of .csv / .npz clips or one file; None uses the default generated gait set."""
 

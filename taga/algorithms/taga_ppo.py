@@ -134,6 +134,9 @@ class TagaPPO(PPO):
             self._amp_state: torch.Tensor | None = None
             self._amp_reward_sum: torch.Tensor | float = 0.0
             self._amp_reward_steps = 0
+            self.amp_gate = 0.0 if cfg.walk_gate is not None else 1.0
+            """g of AmpCfg.walk_gate: the style reward's share of eta in this rollout (saved with the checkpoint)."""
+            self._walk_sums = torch.zeros(2, device=self.device)  # (walked, commanded) metres of this rollout's ended episodes
 
     # ---------------------------------------------------------------------------------------------- rollout
     def act(self, obs):
@@ -146,8 +149,37 @@ class TagaPPO(PPO):
     def process_env_step(self, obs, rewards, dones, extras) -> None:
         """PPO's process_env_step on r~ = r_env + eta r_AMP."""
         if self.amp_cfg is not None:
-            rewards = rewards.to(self.device) + self.amp_cfg.reward_coef * self._style_reward(obs, dones, extras)
+            style = self._style_reward(obs, dones, extras)
+            rewards = rewards.to(self.device) + (self.amp_cfg.reward_coef * self.amp_gate) * style
+            self._record_walking(dones, extras)
         super().process_env_step(obs, rewards, dones, extras)
+
+    def _record_walking(self, dones, extras) -> None:
+        """Adds the step's ended episodes' walked and commanded distances (the env's Episode_Distance log means
+        times the number of ended episodes) to this rollout's sums for the walk gate."""
+        log = extras.get("log", {})
+        if self.amp_cfg.walk_gate is None or "Episode_Distance/walked_m" not in log:
+            return
+        n = dones.to(self.device).view(-1).bool().sum()
+        walked = torch.as_tensor(log["Episode_Distance/walked_m"], dtype=torch.float32, device=self.device)
+        commanded = torch.as_tensor(log["Episode_Distance/commanded_m"], dtype=torch.float32, device=self.device)
+        self._walk_sums += n * torch.stack((walked, commanded))
+
+    def _update_walk_gate(self) -> None:
+        """g <- m g + (1 - m) min(1, rho / walk_gate) from this rollout's sums (summed over ranks); unchanged when
+        no episode ended or none was commanded to move."""
+        cfg = self.amp_cfg
+        if cfg.walk_gate is None:
+            return
+        sums = self._walk_sums.clone()
+        if self.is_multi_gpu:
+            torch.distributed.all_reduce(sums)
+        self._walk_sums.zero_()
+        walked, commanded = (float(v) for v in sums)
+        if commanded > 0.0:
+            target = min(1.0, walked / commanded / cfg.walk_gate)
+            m = cfg.walk_gate_momentum
+            self.amp_gate = m * self.amp_gate + (1.0 - m) * target
 
     def _style_reward(self, obs, dones, extras) -> torch.Tensor:
         """r_AMP of the step's pairs (s_t, s_{t+1}); pushes the pairs into the replay buffer."""
@@ -298,6 +330,9 @@ class TagaPPO(PPO):
                 amp_reward /= self.gpu_world_size
             loss_dict["amp_reward"] = float(amp_reward)
             self._amp_reward_sum, self._amp_reward_steps = 0.0, 0
+        if self.amp_cfg is not None:
+            self._update_walk_gate()
+            loss_dict["amp_gate"] = self.amp_gate
         self.storage.clear()
         return loss_dict
 
@@ -407,6 +442,7 @@ class TagaPPO(PPO):
             saved["discriminator_state_dict"] = self.discriminator.state_dict()
             saved["disc_optimizer_state_dict"] = self.disc_optimizer.state_dict()
             saved["amp_replay_state"] = self.replay_state()
+            saved["amp_gate"] = float(self.amp_gate)
         return saved
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
@@ -450,6 +486,11 @@ class TagaPPO(PPO):
             self.discriminator.load_state_dict(loaded_dict["discriminator_state_dict"], strict=strict)
             if load_cfg.get("optimizer"):
                 self.disc_optimizer.load_state_dict(loaded_dict["disc_optimizer_state_dict"])
+        if self.discriminator is not None and load_cfg.get("optimizer") and self.amp_cfg.walk_gate is not None:
+            if "amp_gate" in loaded_dict:
+                self.amp_gate = float(loaded_dict["amp_gate"])
+            else:
+                self.load_notes.append(f"AMP walk gate (starts at {self.amp_gate:g})")
         if self.discriminator is not None and load_cfg.get("amp_replay", load_cfg.get("optimizer")):
             if loaded_dict.get("amp_replay_state") is not None:
                 self.load_replay_state(loaded_dict["amp_replay_state"])

@@ -146,6 +146,9 @@ class TerrainCfg:
     """Move envs between levels by walking distance (grid only)."""
     max_init_level: int = 2
     """Envs start on a level drawn uniformly from [0, max_init_level]."""
+    pit_free_rows: int = 1
+    """Lowest grid rows on which the pit types (gaps, stepping stones, beams) are flat ground
+    (terrains.TerrainGridCfg.pit_free_rows; 0: the paper's interpolation on every row)."""
     seed: int = 0
     """Seed of the terrain generator."""
     perturbation: TerrainPerturbationCfg = field(default_factory=TerrainPerturbationCfg)

@@ -39,7 +39,8 @@ def _terrain_map(cfg: TerrainCfg) -> terrains.TerrainMap:
     if kind == "rough":
         return terrains.generate_grid(terrains.rough_grid_cfg(num_rows=cfg.num_rows), seed=cfg.seed)
     if kind == "grid":
-        grid = terrains.TerrainGridCfg(num_rows=cfg.num_rows, num_cols=cfg.num_cols, perturbation=cfg.perturbation)
+        grid = terrains.TerrainGridCfg(num_rows=cfg.num_rows, num_cols=cfg.num_cols, pit_free_rows=cfg.pit_free_rows,
+                                       perturbation=cfg.perturbation)
         return terrains.generate_grid(grid, seed=cfg.seed)
     if kind.startswith("eval:"):
         # "eval:<set>" is the Table 1 geometry, "eval:<set>@<difficulty>" the training geometry at that difficulty
