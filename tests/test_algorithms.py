@@ -521,6 +521,24 @@ def test_discriminator_ignores_entries_the_reference_never_moves():
     assert not torch.allclose(d(pairs), d(moved))
 
 
+def test_default_reference_set_leaves_out_the_standing_clip_unless_asked():
+    from pathlib import Path
+
+    alg, _, _ = make_alg()  # AmpCfg defaults: motion_dir None, default_stand_clip False
+    assert sorted(Path(f).stem for f in alg.motion_library.files) == ["walk_0p5", "walk_1p0", "walk_1p5"]
+    cfg = train_cfg()
+    cfg["algorithm"]["amp_cfg"] = small_amp_cfg(default_stand_clip=True)
+    cfg["multi_gpu"] = None
+    env = FakeVecEnv()
+    with_stand = TagaPPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
+    assert sorted(Path(f).stem for f in with_stand.motion_library.files) == ["stand", "walk_0p5", "walk_1p0", "walk_1p5"]
+    # standing frames: every joint velocity of the standing clip is 0, none of the walking clips' sampled pairs is
+    from taga.common.amp import AMP_JOINT_VEL
+
+    walk_pairs = alg.motion_library.sample_amp_pairs(256)
+    assert bool((walk_pairs[:, AMP_JOINT_VEL].abs().amax(dim=-1) > 1e-3).all())
+
+
 def test_instance_noise_trains_on_noisy_inputs_but_reports_clean_accuracy():
     from taga.algorithms.amp import AmpDiscriminator
     from taga.common.amp import AMP_DIM

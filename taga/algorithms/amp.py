@@ -48,6 +48,13 @@ class AmpCfg(DictConfig):
     motion_dir: str | None = None
     """Reference motion: a directory of .csv / .npz clips or one file; None uses the default generated gait set."""
 
+    default_stand_clip: bool = False
+    """With motion_dir None: also use the default set's 4 s standing clip (else its three walking clips only). Off:
+    the discriminator rated the standing clip 0.998, as high as walking, and a policy that stood while commanded to
+    walk earned the full style reward; in a grid run from a walking policy the style reward rose 0.18 -> 0.62 while
+    the policy slid back to standing (docs/results.md, "TAGA over the terrains" 2c, 2e). Zero commands are still
+    rewarded for standing by the tracking terms."""
+
     csv_fps: float = 30.0
     """Frame rate of LAFAN1-retarget CSV files (the format stores none)."""
 

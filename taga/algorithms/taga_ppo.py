@@ -119,10 +119,14 @@ class TagaPPO(PPO):
                 found = "missing" if amp is None else f"shape {tuple(amp.shape[2:])}"
                 raise ValueError(f"amp_cfg needs observation group {cfg.obs_group!r} of width {AMP_DIM} ({found})")
             if motion_library is None:
-                from taga.algorithms.reference_motion import default_motion_dir  # noqa: PLC0415 (keeps -m clean)
+                from taga.algorithms.reference_motion import default_clip_names, default_motion_dir  # noqa: PLC0415
 
-                motion_dir = cfg.motion_dir if cfg.motion_dir is not None else default_motion_dir()
-                motion_library = MotionLibrary(motion_dir, csv_fps=cfg.csv_fps, device=self.device)
+                if cfg.motion_dir is not None:
+                    motion = cfg.motion_dir
+                else:
+                    names = [n for n in default_clip_names() if cfg.default_stand_clip or n != "stand"]
+                    motion = [default_motion_dir() / f"{n}.csv" for n in names]
+                motion_library = MotionLibrary(motion, csv_fps=cfg.csv_fps, device=self.device)
             self.motion_library = motion_library
             self.discriminator = AmpDiscriminator(AMP_DIM, cfg.hidden_dims, cfg.activation).to(self.device)
             if cfg.mask_static_entries:
