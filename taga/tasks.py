@@ -143,6 +143,16 @@ clock that pays each foot whose contact matches its schedule and each foot sched
 toward an 8 cm sole height, and light regularisers."""
 
 
+G1_TAGA_RECIPE_TERMS: dict[str, float] = {
+    "forward_progress": -0.5,
+}
+"""Paper terms g1_taga's walking recipe adds to the blind baseline's table, at the paper's weights (App. C.2):
+forward progress penalises v_x below 0.15 / 0 / -0.15 m/s while c_x > 0.3 m/s. Under the baseline's table alone,
+a TAGA policy that walked on flat ground went back to standing on the terrain grid, with and without its style
+reward: standing earned 80-90 % of walking's velocity-tracking reward there and never fell (docs/results.md,
+"TAGA over the terrains" 2d-2f)."""
+
+
 G1_MLP_CPU_NUM_ENVS = 256
 """g1_mlp's CPU env count: at 256 envs physics is ~90 % of an env step on 2 cores (docs/results.md)."""
 G1_MLP_CPU_ITERATIONS = 1500
@@ -219,6 +229,7 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool
     env.observations.depth = variant != "hs_only"
     if not paper:
         _apply_walking_recipe(env)
+        env.reward_weights.update(G1_TAGA_RECIPE_TERMS)
     clock = [] if paper else ["gait"]
     actor_groups = ["proprio", *clock, "height_scan"] + (["depth"] if env.observations.depth else [])
     actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "obs_normalization": True,

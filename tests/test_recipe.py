@@ -94,6 +94,16 @@ def test_level_terrain_collides_as_a_plane_and_others_as_hfields():
         env.close()
 
 
+def test_taga_recipe_adds_the_papers_forward_progress_penalty():
+    from taga.envs.mdp.rewards import REWARD_TABLE
+    from taga.tasks import G1_MLP_REWARD_WEIGHTS
+
+    taga, mlp = get_task("g1_taga"), get_task("g1_mlp")
+    assert taga.env.reward_weights == {**G1_MLP_REWARD_WEIGHTS, "forward_progress": -0.5}
+    assert taga.env.reward_weights["forward_progress"] == REWARD_TABLE["forward_progress"].stage1  # the paper's weight
+    assert "forward_progress" not in mlp.env.reward_weights
+
+
 def test_set_overrides_reach_every_section_and_reject_unknown_names():
     task = get_task("g1_mlp")
     apply_setting(task, "env.rewards.sigma_v=0.25")
