@@ -99,3 +99,20 @@ def test_checkpoint_onto_another_terrain_keeps_the_learner_not_the_episodes(run_
     a = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)
     b = torch.load(os.path.join(d, "model_1.pt"), weights_only=True)
     assert b["iter"] == a["iter"] + 1
+
+
+def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "level_probe.py")
+    spec = importlib.util.spec_from_file_location("level_probe", path)
+    level_probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(level_probe)
+    rows = level_probe.probe(os.path.join(run_dir, "model_0.pt"), level=1, num_envs=4, command_vx=0.5, seconds=0.2)
+    assert sum(r["envs"] for r in rows) == 4
+    assert all(r["level"] == 1 for r in rows)  # pinned on row 1, not the curriculum's start levels
+    assert len({r["type"] for r in rows}) == len(rows)
+    for r in rows:
+        assert r["lasted"] == 1.0  # 0.2 s: every first episode ends by its time-out
+        assert 0.0 <= r["walked_min"] <= r["walked_mean"] <= r["walked_max"] < 0.5
+        assert r["illegal_contact"] == 0.0 and r["low_height"] == 0.0

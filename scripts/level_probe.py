@@ -1,0 +1,105 @@
+"""Where a policy fails on one curriculum level: per terrain type, how far its first episodes get and what ends them.
+
+    python scripts/level_probe.py --checkpoint logs/g1_taga/<run>/model_1400.pt [--level 0] [--num_envs 40]
+        [--command_vx 0.5] [--seconds 20]
+
+Every env starts on the training grid (the checkpoint's task, clean conditions: no observation noise,
+randomisation, pushes or terrain perturbations) at ``--level``, on a column drawn at random, with the fixed
+command (v_x, 0, 0); the deterministic policy runs until each env's first episode ends. Per terrain type: the
+envs, the share that lasted ``--seconds`` (time-out), the mean and range of the planar distance walked from the
+spawn point, and the share of episodes each termination ended (several can fire on one step). The curriculum
+promotes an env that walked more than half a tile (4 m) and demotes one that walked less than half its
+commanded distance (terrains.update_levels), so the table says which types hold a policy back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import torch  # noqa: E402
+
+from evaluate import load_policy  # noqa: E402
+from taga.envs.g1_env import G1TagaEnv  # noqa: E402
+from taga.envs.mdp.terminations import TERMINATION_TABLE  # noqa: E402
+
+
+def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0) -> list[dict]:
+    factory, policy = load_policy(checkpoint)
+    task = factory()
+    task.env.terrain.kind = "grid"
+    task.env.terrain.curriculum = True
+    task.env.terrain.max_init_level = 0
+    task.env.terminations.episode_length_s = seconds
+    env = G1TagaEnv(task.env, num_envs=num_envs, seed=seed)
+    ended: dict[str, torch.Tensor] = {}
+    original = env._log_episodes
+
+    def record(ids, terms, unstable, log):  # the per-env termination flags of the envs being reset
+        for k, v in terms.items():
+            ended.setdefault(k, torch.zeros(num_envs, dtype=torch.bool))[ids.cpu()] |= v[ids].cpu() & first[ids.cpu()]
+        original(ids, terms, unstable, log)
+
+    try:
+        if level:
+            if level >= env.terrain.num_rows:
+                raise SystemExit(f"--level must be below the grid's {env.terrain.num_rows} levels")
+            env.levels[:] = level
+            env._reset_envs(torch.arange(num_envs, device=env.device))  # walked 0 of commanded 0: no level change
+        first = torch.ones(num_envs, dtype=torch.bool)
+        env._log_episodes = record
+        env.set_commands(torch.tensor([[command_vx, 0.0, 0.0]]).repeat(num_envs, 1))
+        cols = env.cols.cpu().clone()
+        levels = env.levels.cpu().clone()
+        obs = env.get_observations()
+        walked = torch.zeros(num_envs)
+        timed_out = torch.zeros(num_envs, dtype=torch.bool)
+        with torch.inference_mode():
+            for _ in range(env.max_episode_length + 1):
+                before = env._episode_distances(torch.arange(num_envs, device=env.device))[0].cpu()
+                obs, _, dones, extras = env.step(policy(obs))
+                done = dones.cpu() > 0
+                walked = torch.where(first, before, walked)
+                timed_out |= first & done & extras["time_outs"].cpu().bool()
+                first &= ~done
+                if not first.any():
+                    break
+    finally:
+        env.close()
+    names = env.terrain.map.type_names
+    col_type = [names[i] for i in env.terrain.map.column_type]
+    rows = []
+    for name in sorted(set(col_type[c] for c in cols.tolist())):
+        sel = torch.tensor([col_type[c] == name for c in cols.tolist()])
+        w = walked[sel]
+        row = {"type": name, "level": int(levels[sel][0]), "envs": int(sel.sum()),
+               "lasted": float(timed_out[sel].float().mean()), "walked_mean": float(w.mean()),
+               "walked_min": float(w.min()), "walked_max": float(w.max())}
+        for k in TERMINATION_TABLE:
+            if k != "time_out":
+                row[k] = float(ended.get(k, torch.zeros(num_envs, dtype=torch.bool))[sel].float().mean())
+        rows.append(row)
+    return rows
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--level", type=int, default=0)
+    p.add_argument("--num_envs", type=int, default=40)
+    p.add_argument("--command_vx", type=float, default=0.5)
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed)
+    keys = list(rows[0])
+    print(" | ".join(keys))
+    for r in rows:
+        print(" | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.values()))
+
+
+if __name__ == "__main__":
+    main()
