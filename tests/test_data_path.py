@@ -214,6 +214,7 @@ def test_unstable_envs_earn_no_style_reward_and_stay_out_of_the_replay():
     try:
         runner = TagaRunner(env, task.train, log_dir=None, device="cpu", meta={"task": "g1_taga"})
         alg = runner.alg
+        alg.amp_gate = 1.0  # the walk gate open (it starts closed: AmpCfg.walk_gate)
         with torch.inference_mode():
             obs = env.get_observations()
             alg.act(obs)

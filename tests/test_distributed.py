@@ -120,6 +120,8 @@ def record_first_update(alg) -> dict:
         if "before" in rec:
             return update()
         rec["before"] = snapshot(alg)
+        if alg.discriminator is not None:  # this rank's (walked, commanded) metres for the AMP walk gate
+            rec["walk_sums"] = alg._walk_sums.clone()
         generator = alg.storage.mini_batch_generator
         samples = {"policy": [], "reference": []}
 
@@ -371,6 +373,7 @@ def union_update(name: str, recs: list[dict]):
             return sample
 
         alg.amp_replay.push(torch.zeros(1, alg.amp_replay.dim))  # not empty: the discriminator steps
+        alg._walk_sums = torch.stack([r["walk_sums"] for r in recs]).sum(0)  # the union's episodes, for the gate
         alg.amp_replay.sample = both("policy")
         alg.motion_library.sample_amp_pairs = both("reference")
     loss = alg.update()
