@@ -34,6 +34,20 @@ TAGS = {"level": "Curriculum/terrain_level", "episode_length": "Train/mean_episo
 """Column -> TensorBoard tag."""
 
 
+def broken(its: list[int], ys: list[float], max_step: float, xs: list[float] | None = None):
+    """(x, y) with a NaN between consecutive points more than ``max_step`` iterations apart, so that a line does
+    not bridge the stretches of the run without curriculum data (the flat-ground sessions); x defaults to its."""
+    xs = list(its) if xs is None else list(xs)
+    out_x, out_y = [], []
+    for k, (i, x, y) in enumerate(zip(its, xs, ys)):
+        if k and i - its[k - 1] > max_step:
+            out_x.append(np.nan)
+            out_y.append(np.nan)
+        out_x.append(x)
+        out_y.append(y)
+    return out_x, out_y
+
+
 def load_scalars(run_dirs: list[str]) -> dict[int, dict]:
     """Per-iteration scalars of every run dir (later dirs win on repeated iterations)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415
@@ -110,19 +124,23 @@ def main(argv=None) -> None:
 
     its = sorted(i for i in scalars if "level" in scalars[i])
     fig, ax = plt.subplots(1, 3, figsize=(15, 4))
-    ax[0].plot(its, [scalars[i]["level"] for i in its], label="mean level")
+    ax[0].plot(*broken(its, [scalars[i]["level"] for i in its], 1), label="mean level")
     ax0b = ax[0].twinx()
-    ax0b.plot(its, [scalars[i].get("episode_length", np.nan) for i in its], color="tab:gray", alpha=0.6, lw=0.8)
+    ax0b.plot(*broken(its, [scalars[i].get("episode_length", np.nan) for i in its], 1), color="tab:gray", alpha=0.6,
+              lw=0.8)
     ax0b.set_ylabel("mean episode length [steps]", color="tab:gray")
     ax[0].set_xlabel("iteration")
     ax[0].set_ylabel("mean terrain level")
     ax[0].set_title("mean level (blue) and episode length (grey)")
-    ax[1].plot([scalars[i]["wall_h"] for i in its], [scalars[i]["level"] for i in its])
+    wall, level = broken(its, [scalars[i]["level"] for i in its], 1, [scalars[i]["wall_h"] for i in its])
+    ax[1].plot(wall, level)
     ax[1].set_xlabel("training wall-clock [h] (collection + update, sessions summed)")
     ax[1].set_ylabel("mean terrain level")
     for t in types:
-        xs = list(per_type)
-        ax[2].plot(xs, [per_type[i][t][0] if t in per_type[i] else np.nan for i in xs], label=t, marker=".")
+        xs = sorted(per_type)
+        spacing = float(np.median(np.diff(xs))) if len(xs) > 1 else 1.0
+        ax[2].plot(*broken(xs, [per_type[i][t][0] if t in per_type[i] else np.nan for i in xs], 3 * spacing),
+                   label=t, marker=".")
     ax[2].set_xlabel("iteration (checkpoints)")
     ax[2].set_ylabel("mean level of the type's envs")
     ax[2].set_title("per terrain type")
