@@ -140,7 +140,8 @@ class TagaPPO(PPO):
             self._amp_reward_steps = 0
             self.amp_gate = 0.0 if cfg.walk_gate is not None else 1.0
             """g of AmpCfg.walk_gate: the style reward's share of eta in this rollout (saved with the checkpoint)."""
-            self._walk_sums = torch.zeros(2, device=self.device)  # (walked, commanded) metres of this rollout's ended episodes
+            # (walked, commanded) metres of this rollout's ended episodes, for the walk gate
+            self._walk_sums = torch.zeros(2, device=self.device)
 
     # ---------------------------------------------------------------------------------------------- rollout
     def act(self, obs):
@@ -151,7 +152,7 @@ class TagaPPO(PPO):
         return actions
 
     def process_env_step(self, obs, rewards, dones, extras) -> None:
-        """PPO's process_env_step on r~ = r_env + eta r_AMP."""
+        """PPO's process_env_step on r~ = r_env + eta g r_AMP (g: the walk gate, ``amp_gate``)."""
         if self.amp_cfg is not None:
             style = self._style_reward(obs, dones, extras)
             rewards = rewards.to(self.device) + (self.amp_cfg.reward_coef * self.amp_gate) * style
