@@ -11,7 +11,7 @@ from terrains.eval_sets import (
 )
 from terrains.grid import (
     DEFAULT_PROPORTIONS, PAPER_PROPORTIONS, PIT_TYPES, TerrainGridCfg, TerrainMap, allocate_columns, assemble_map,
-    exact_column_count, flat_grid_cfg, generate_grid, rough_grid_cfg, tile_rng,
+    exact_column_count, flat_grid_cfg, generate_grid, pit_difficulties, rough_grid_cfg, tile_rng,
 )
 from terrains.mesh import heightmap_to_mesh, write_mesh, write_obj, write_stl
 from terrains.perturbations import (
@@ -28,7 +28,8 @@ __all__ = [
     "EVAL_SET_NAMES", "LANE_FUNCTIONS", "C1Cfg", "C2Cfg", "EvalSetCfg", "c1", "c2", "eval_set_cfg",
     "make_eval_set", "make_eval_sets",
     "DEFAULT_PROPORTIONS", "PAPER_PROPORTIONS", "PIT_TYPES", "TerrainGridCfg", "TerrainMap", "allocate_columns",
-    "assemble_map", "exact_column_count", "flat_grid_cfg", "generate_grid", "rough_grid_cfg", "tile_rng",
+    "assemble_map", "exact_column_count", "flat_grid_cfg", "generate_grid", "pit_difficulties", "rough_grid_cfg",
+    "tile_rng",
     "TerrainPerturbationCfg", "drop_edges", "fractal_noise", "perlin_noise", "perturbation_rng", "roughness_field",
     "heightmap_to_mesh", "write_mesh", "write_obj", "write_stl",
     "TERRAIN_FUNCTIONS", "TYPE_NAMES", "BeamsCfg", "BoxesCfg", "FlatCfg", "GapsCfg", "PlatformsCfg", "RoughCfg",

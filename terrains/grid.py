@@ -68,11 +68,14 @@ class TerrainGridCfg:
     """Per-type configs (keys are names in ``terrains.TERRAIN_FUNCTIONS``)."""
     pit_free_rows: int = 1
     """Lowest curriculum rows on which the pit types (``PIT_TYPES``: gaps, stepping stones, beams) are flat
-    ground; the column keeps its type, so its level is still counted as that type's. A departure from the paper
-    (docs/paper_map.md): at difficulty 0 those tiles already have a -1.5 m pit 0-5 cm past the spawn pad (a
-    0.10 m gap, stones with 5 cm edge gaps, a 1 m beam), and a policy that had just learned to walk on flat
-    ground fell into them and was taught to stand (docs/results.md, "TAGA over the terrains" 2d). 0 keeps
-    every row as the paper's interpolation."""
+    ground; the column keeps its type, so its level is still counted as that type's. Above them the pit types
+    run the paper's whole ramp over the remaining rows: row r >= k has difficulty (r - k) / (num_rows - 1 - k),
+    so the first pit row is the paper's easiest pit (a 0.10 m gap) and the top row its hardest. A departure
+    from the paper (docs/paper_map.md): at difficulty 0 those tiles already have a -1.5 m pit 0-5 cm past the
+    spawn pad (a 0.10 m gap, stones with 5 cm edge gaps, a 1 m beam), and a policy that had just learned to
+    walk on flat ground fell into them and was taught to stand (docs/results.md, "TAGA over the terrains" 2d);
+    and a first pit row at the paper's row-1 difficulty (a 0.23 m gap) ended every episode at its first edge
+    (2i). 0 keeps every row as the paper's interpolation."""
     perturbation: TerrainPerturbationCfg = field(default_factory=TerrainPerturbationCfg)
     """Stage-2 terrain perturbations (Perlin roughness, gap-edge transitions, edge obstacles); off unless
     ``perturbation.enabled``."""
@@ -303,8 +306,19 @@ def tile_rng(seed: int, row: int, col: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), int(row), int(col)])
 
 
+def pit_difficulties(num_rows: int, pit_free_rows: int) -> np.ndarray:
+    """(num_rows,) difficulty of each row of a pit type: 0 on the pit-free rows, then the paper's ramp from 0
+    to 1 over the rows above them (1 on a single pit row; every row pit-free when pit_free_rows >= num_rows)."""
+    r = np.arange(num_rows, dtype=np.float64)
+    span = num_rows - 1 - pit_free_rows
+    if span <= 0:
+        return np.where(r < pit_free_rows, 0.0, 1.0)
+    return np.clip((r - pit_free_rows) / span, 0.0, 1.0)
+
+
 def generate_grid(cfg: TerrainGridCfg | None = None, seed: int = 0) -> TerrainMap:
-    """Build the curriculum grid: tile (row, col) is the column's type at difficulty row / (rows - 1)."""
+    """Build the curriculum grid: tile (row, col) is the column's type at difficulty row / (rows - 1), the pit
+    types at ``pit_difficulties`` (flat on their pit-free rows)."""
     cfg = cfg or TerrainGridCfg()
     if cfg.num_rows < 1:
         raise ValueError(f"num_rows must be at least 1, got {cfg.num_rows}")
@@ -320,6 +334,8 @@ def generate_grid(cfg: TerrainGridCfg | None = None, seed: int = 0) -> TerrainMa
     border = to_cells(cfg.border_size, cfg.cell_size)
     rows, cols = cfg.num_rows, cfg.num_cols
     diff = np.array([r / (rows - 1) if rows > 1 else 0.0 for r in range(rows)])
+    pit_diff = pit_difficulties(rows, cfg.pit_free_rows)
+    tile_diff = np.zeros((rows, cols))
     pert = cfg.perturbation
     if pert.enabled:
         pert.validate()
@@ -328,11 +344,13 @@ def generate_grid(cfg: TerrainGridCfg | None = None, seed: int = 0) -> TerrainMa
     for r in range(rows):
         row_tiles, row_weights = [], []
         for k, name in enumerate(columns):
+            d = float(pit_diff[r] if name in PIT_TYPES else diff[r])
             if r < cfg.pit_free_rows and name in PIT_TYPES:
-                t = flat(float(diff[r]), tile_rng(seed, r, k), sub_cfgs[name])
+                t = flat(d, tile_rng(seed, r, k), sub_cfgs[name])
                 t.params["pit_free"] = name
             else:
-                t = TERRAIN_FUNCTIONS[name](float(diff[r]), tile_rng(seed, r, k), sub_cfgs[name])
+                t = TERRAIN_FUNCTIONS[name](d, tile_rng(seed, r, k), sub_cfgs[name])
+            tile_diff[r, k] = d
             if pert.enabled:
                 perturb_tile(t, pert, perturbation_rng(seed, r, k))
             if rough:
@@ -343,8 +361,7 @@ def generate_grid(cfg: TerrainGridCfg | None = None, seed: int = 0) -> TerrainMa
         weights.append(row_weights)
     type_index = np.tile(np.array([TYPE_NAMES.index(n) for n in columns]), (rows, 1))
     level = np.repeat(np.arange(rows)[:, None], cols, axis=1)
-    difficulty = np.repeat(diff[:, None], cols, axis=1)
-    m = assemble_map(tiles, type_index, level, difficulty, border, "grid")
+    m = assemble_map(tiles, type_index, level, tile_diff, border, "grid")
     if rough:
         nx, ny = m.tile_cells
         field_ = roughness_field((rows * nx, cols * ny), m.cell_size, m.tile_origin[0, 0], pert, seed)

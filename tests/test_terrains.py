@@ -334,7 +334,9 @@ def test_grid_tiles_are_the_sub_terrains_in_place(grid):
     cfgs = T.default_sub_terrain_cfgs()
     for r, k in ((0, 0), (9, 3), (5, 2), (9, 9), (7, 19)):
         name = m.type_names[m.tile_type[r, k]]
-        t = T.TERRAIN_FUNCTIONS[name](r / 9, T.tile_rng(7, r, k), cfgs[name])
+        d = (r - 1) / 8 if name in T.PIT_TYPES else r / 9  # the pit types' ramp starts above the pit-free row
+        assert m.difficulty[r, k] == pytest.approx(d)
+        t = T.TERRAIN_FUNCTIONS[name](d, T.tile_rng(7, r, k), cfgs[name])
         assert np.array_equal(m.heights[m.tile_slices(r, k)], t.heights)
         assert np.allclose(m.spawn[r, k], t.spawn + [*m.tile_origin[r, k], 0.0])
         assert m.params[r][k]["type"] == name
@@ -349,8 +351,13 @@ def test_pit_free_rows_make_level_zero_of_the_pit_types_flat(grid):
         assert np.all(m.heights[m.tile_slices(0, k)] == 0.0)  # no pit anywhere on the tile
         assert m.params[0][k]["type"] == "flat" and m.params[0][k]["pit_free"] == cols[k]
         assert m.tile_type[0, k] == m.tile_type[1, k]  # the column keeps its type for the curriculum
-        assert m.heights[m.tile_slices(1, k)].min() == FLOOR  # row 1 is the paper's geometry again
-        assert m.params[1][k]["type"] == cols[k]
+        assert m.heights[m.tile_slices(1, k)].min() == FLOOR  # row 1 is the paper's easiest pit
+        assert m.params[1][k]["type"] == cols[k] and m.difficulty[1, k] == 0.0
+        assert m.difficulty[9, k] == 1.0  # and the top row its hardest
+    k = cols.index("gaps")
+    widths = [m.params[r][k]["gap_width"] for r in range(1, 10)]
+    assert widths[0] == pytest.approx(0.10) and widths[-1] == pytest.approx(1.30)
+    assert np.all(np.diff(widths) > 0)
     for k in set(range(m.num_cols)) - set(pit_cols):  # the other types keep their difficulty-0 tile
         t = T.TERRAIN_FUNCTIONS[cols[k]](0.0, T.tile_rng(7, 0, k), T.default_sub_terrain_cfgs()[cols[k]])
         assert np.array_equal(m.heights[m.tile_slices(0, k)], t.heights)
@@ -361,6 +368,14 @@ def test_pit_free_rows_make_level_zero_of_the_pit_types_flat(grid):
     assert paper.heights[paper.tile_slices(0, k)].min() == FLOOR
     with pytest.raises(ValueError, match="pit_free_rows"):
         T.generate_grid(T.TerrainGridCfg(num_rows=2, pit_free_rows=-1))
+
+
+def test_pit_difficulties_ramp_over_the_rows_above_the_pit_free_ones():
+    assert np.allclose(T.pit_difficulties(10, 0), np.arange(10) / 9)
+    assert np.allclose(T.pit_difficulties(10, 1), [0.0] + list(np.arange(9) / 8))
+    assert np.allclose(T.pit_difficulties(10, 3), [0, 0, 0] + list(np.arange(7) / 6))
+    assert np.allclose(T.pit_difficulties(2, 1), [0.0, 1.0])  # a single pit row is the hardest
+    assert np.allclose(T.pit_difficulties(3, 5), [0.0, 0.0, 0.0])  # every row pit-free
 
 
 def test_lookup_convention(grid):

@@ -116,3 +116,20 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
         assert r["lasted"] == 1.0  # 0.2 s: every first episode ends by its time-out
         assert 0.0 <= r["walked_min"] <= r["walked_mean"] <= r["walked_max"] < 0.5
         assert r["illegal_contact"] == 0.0 and r["low_height"] == 0.0
+
+
+def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "gait_probe.py")
+    spec = importlib.util.spec_from_file_location("gait_probe", path)
+    gait_probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gait_probe)
+    r = gait_probe.probe(os.path.join(run_dir, "model_0.pt"), num_envs=2, command_vx=0.5, seconds=0.6, warmup_s=0.2)
+    assert r["envs_kept"] == 2  # 0.6 s from the default pose: nobody has fallen yet
+    assert r["double_support"] + r["single_support"] + r["flight"] == pytest.approx(1.0)
+    assert -0.01 <= r["swing_height_median"] <= r["swing_height_p90"] <= r["swing_height_max"] < 0.5
+    assert abs(r["vx"]) < 1.0 and r["touchdowns_per_s"] >= 0.0
+    assert (r["swing_s"] > 0.0) == (r["touchdowns_per_s"] > 0.0)
+    with pytest.raises(ValueError, match="warmup_s"):
+        gait_probe.probe(os.path.join(run_dir, "model_0.pt"), seconds=0.5, warmup_s=0.5)
