@@ -10,6 +10,7 @@ step is sampled. Reported:
 * ``vx``: mean forward torso velocity in the heading frame [m/s] (against ``--command_vx``);
 * ``swing_height_{mean,median,p90,max}``: sole height above the terrain of the feet the gait clock schedules in
   swing (phase >= the stance fraction) [m]; the walking recipe's swing_clearance term pays it up to 8 cm;
+* ``swing_airborne``: share of those scheduled-swing foot-steps with the foot off the ground;
 * ``double_support`` / ``single_support`` / ``flight``: share of env-steps with two, one or no foot in contact;
 * ``swing_s``: mean duration of the swings completed in the window (the clock schedules 45 % of its period);
 * ``touchdowns_per_s``: completed swings per env-second, both feet together.
@@ -44,7 +45,7 @@ def probe(checkpoint: str, num_envs: int = 16, command_vx: float = 0.5, seconds:
     env = G1TagaEnv(task.env, num_envs=num_envs, seed=seed)
     stance = env.cfg.rewards.stance_fraction
     dt = env.dt
-    heights, contacts, vx, swings = [], [], [], []
+    heights, airborne, contacts, vx, swings = [], [], [], [], []
     try:
         env.set_commands(torch.tensor([[command_vx, 0.0, 0.0]]).repeat(num_envs, 1))
         obs = env.get_observations()
@@ -60,7 +61,9 @@ def probe(checkpoint: str, num_envs: int = 16, command_vx: float = 0.5, seconds:
                 contact = s.foot_contact.cpu()
                 if t >= start and alive.any():
                     a = alive
-                    heights.append(s.foot_height.cpu()[a][s.gait_phase.cpu()[a] >= stance])
+                    sched = s.gait_phase.cpu()[a] >= stance
+                    heights.append(s.foot_height.cpu()[a][sched])
+                    airborne.append(~contact[a][sched])
                     contacts.append(contact[a].sum(-1))
                     vx.append(s.torso_lin_vel.cpu()[a, 0])
                     touchdown = contact[a] & ~prev[a]
@@ -76,6 +79,7 @@ def probe(checkpoint: str, num_envs: int = 16, command_vx: float = 0.5, seconds:
         "envs_kept": int(alive.sum()), "vx": float(v.mean()),
         "swing_height_mean": float(h.mean()), "swing_height_median": float(h.median()),
         "swing_height_p90": float(h.quantile(0.9)), "swing_height_max": float(h.max()),
+        "swing_airborne": float(torch.cat(airborne).float().mean()),
         "double_support": float((n == 2).float().mean()), "single_support": float((n == 1).float().mean()),
         "flight": float((n == 0).float().mean()),
         "swing_s": float(sw.mean()) if sw.numel() else 0.0, "touchdowns_per_s": float(sw.numel() / env_seconds),

@@ -153,6 +153,14 @@ reward: standing earned 80-90 % of walking's velocity-tracking reward there and 
 "TAGA over the terrains" 2d-2f)."""
 
 
+G1_TAGA_SWING_CLEARANCE = 10.0
+"""g1_taga's weight of the baseline's swing_clearance term (the baseline's: 1.0). The TAGA policy's walk grew out of
+stepping in place after a standing phase, and it shuffles: feet scheduled in swing lifted 2-7 mm (median) where
+the blind baseline lifts 15 cm, 7-8.5 touchdowns per second against 2.4 (``scripts/gait_probe.py``), so it cannot
+step over an edge or a 5 cm riser whatever it sees. At 1.0 and 3.0 the clearance stayed at a few mm; 10.0 raised
+it while the curriculum climbed (docs/results.md, "TAGA over the terrains" 2i)."""
+
+
 G1_MLP_CPU_NUM_ENVS = 256
 """g1_mlp's CPU env count: at 256 envs physics is ~90 % of an env step on 2 cores (docs/results.md)."""
 G1_MLP_CPU_ITERATIONS = 1500
@@ -230,6 +238,7 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool
     if not paper:
         _apply_walking_recipe(env)
         env.reward_weights.update(G1_TAGA_RECIPE_TERMS)
+        env.reward_weights["swing_clearance"] = G1_TAGA_SWING_CLEARANCE
     clock = [] if paper else ["gait"]
     actor_groups = ["proprio", *clock, "height_scan"] + (["depth"] if env.observations.depth else [])
     actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "obs_normalization": True,

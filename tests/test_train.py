@@ -129,7 +129,27 @@ def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):
     assert r["envs_kept"] == 2  # 0.6 s from the default pose: nobody has fallen yet
     assert r["double_support"] + r["single_support"] + r["flight"] == pytest.approx(1.0)
     assert -0.01 <= r["swing_height_median"] <= r["swing_height_p90"] <= r["swing_height_max"] < 0.5
-    assert abs(r["vx"]) < 1.0 and r["touchdowns_per_s"] >= 0.0
+    assert abs(r["vx"]) < 1.0 and r["touchdowns_per_s"] >= 0.0 and 0.0 <= r["swing_airborne"] <= 1.0
     assert (r["swing_s"] > 0.0) == (r["touchdowns_per_s"] > 0.0)
     with pytest.raises(ValueError, match="warmup_s"):
         gait_probe.probe(os.path.join(run_dir, "model_0.pt"), seconds=0.5, warmup_s=0.5)
+
+
+def test_ship_checkpoint_records_the_lineage_it_is_given(run_dir, tmp_path):
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "ship_checkpoint.py")
+    spec = importlib.util.spec_from_file_location("ship_checkpoint", path)
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    out = str(tmp_path / "shipped.pt")
+    ship.main([os.path.join(run_dir, "model_0.pt"), out, "--command", "python train.py --task g1_taga",
+               "--num_envs", "2", "--samples", "12345", "--wall_clock_s", "60.5", "--record", "max_level=2"])
+    ckpt = torch.load(out, weights_only=True)
+    t = ckpt["infos"]["training"]
+    assert t["iterations"] == 1 and t["samples"] == 12345 and t["wall_clock_s"] == 60.5 and t["max_level"] == "2"
+    assert ckpt["infos"]["meta"]["task"] == "g1_taga" and "actor_state_dict" in ckpt  # still a train.py file
+    ship.main([os.path.join(run_dir, "model_0.pt"), out, "--command", "c", "--num_envs", "2"])
+    assert torch.load(out, weights_only=True)["infos"]["training"]["samples"] == 1 * 2 * 24
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        ship.main([os.path.join(run_dir, "model_0.pt"), out, "--command", "c", "--num_envs", "2", "--record", "x"])
