@@ -153,12 +153,17 @@ reward: standing earned 80-90 % of walking's velocity-tracking reward there and 
 "TAGA over the terrains" 2d-2f)."""
 
 
-G1_TAGA_SWING_CLEARANCE = 10.0
-"""g1_taga's weight of the baseline's swing_clearance term (the baseline's: 1.0). The TAGA policy's walk grew out of
-stepping in place after a standing phase, and it shuffles: feet scheduled in swing lifted 2-7 mm (median) where
-the blind baseline lifts 15 cm, 7-8.5 touchdowns per second against 2.4 (``scripts/gait_probe.py``), so it cannot
-step over an edge or a 5 cm riser whatever it sees. At 1.0 and 3.0 the clearance stayed at a few mm; 10.0 raised
-it while the curriculum climbed (docs/results.md, "TAGA over the terrains" 2i)."""
+G1_TAGA_GAIT_WEIGHTS: dict[str, float] = {
+    "swing_clearance": 10.0,
+    "gait_contact": 2.0,
+}
+"""g1_taga's weights of the baseline's two gait-clock terms (the baseline's: 1.0 and 0.5). The TAGA policy's walk
+grew out of stepping in place after a standing phase, and it shuffles: feet scheduled in swing lifted 2-7 mm
+(median) where the blind baseline lifts 15 cm, 6.8-8.5 touchdowns per second against the clock's 2.5 and the
+baseline's 2.4, steps of ~6 cm (``scripts/gait_probe.py``). So it cannot step over an edge or a 5 cm riser
+whatever it sees: at a 0.10 m gap its feet stop at the edge and it pitches in. At the baseline's weights the
+shuffle earned 5 % of the clearance term and about half of the contact-schedule term; at swing_clearance 3.0 the
+clearance stayed at a few millimetres (docs/results.md, "TAGA over the terrains" 2i)."""
 
 
 G1_MLP_CPU_NUM_ENVS = 256
@@ -238,7 +243,7 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool
     if not paper:
         _apply_walking_recipe(env)
         env.reward_weights.update(G1_TAGA_RECIPE_TERMS)
-        env.reward_weights["swing_clearance"] = G1_TAGA_SWING_CLEARANCE
+        env.reward_weights.update(G1_TAGA_GAIT_WEIGHTS)
     clock = [] if paper else ["gait"]
     actor_groups = ["proprio", *clock, "height_scan"] + (["depth"] if env.observations.depth else [])
     actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "obs_normalization": True,

@@ -94,14 +94,14 @@ def test_level_terrain_collides_as_a_plane_and_others_as_hfields():
         env.close()
 
 
-def test_taga_recipe_adds_the_papers_forward_progress_penalty_and_a_stronger_swing_clearance():
+def test_taga_recipe_adds_the_papers_forward_progress_penalty_and_stronger_gait_terms():
     from taga.envs.mdp.rewards import REWARD_TABLE
-    from taga.tasks import G1_MLP_REWARD_WEIGHTS, G1_TAGA_SWING_CLEARANCE
+    from taga.tasks import G1_MLP_REWARD_WEIGHTS, G1_TAGA_GAIT_WEIGHTS
 
     taga, mlp = get_task("g1_taga"), get_task("g1_mlp")
-    assert taga.env.reward_weights == {**G1_MLP_REWARD_WEIGHTS, "forward_progress": -0.5,
-                                       "swing_clearance": G1_TAGA_SWING_CLEARANCE}
-    assert mlp.env.reward_weights["swing_clearance"] == 1.0 < G1_TAGA_SWING_CLEARANCE  # the baseline's stays
+    assert taga.env.reward_weights == {**G1_MLP_REWARD_WEIGHTS, "forward_progress": -0.5, **G1_TAGA_GAIT_WEIGHTS}
+    for term in ("swing_clearance", "gait_contact"):  # the baseline keeps its own gait weights
+        assert mlp.env.reward_weights[term] == G1_MLP_REWARD_WEIGHTS[term] < G1_TAGA_GAIT_WEIGHTS[term]
     assert taga.env.reward_weights["forward_progress"] == REWARD_TABLE["forward_progress"].stage1  # the paper's weight
     assert "forward_progress" not in mlp.env.reward_weights
 
