@@ -22,6 +22,8 @@ COLUMNS = {
     "track_lin_vel": "Episode_Reward/track_lin_vel",
     "track_yaw_vel": "Episode_Reward/track_yaw_vel",
     "gait_contact": "Episode_Reward/gait_contact",
+    "swing_clearance": "Episode_Reward/swing_clearance",
+    "terrain_level": "Curriculum/terrain_level",
     "time_out": "Episode_Termination/time_out",
     "walked_m": "Episode_Distance/walked_m",
     "commanded_m": "Episode_Distance/commanded_m",
@@ -78,6 +80,9 @@ def plot(runs: dict[str, list[dict]], out: str, samples_per_it: dict[str, int]) 
               ("lr_max", "learning rate (max over update)")]
     if any("walked_m" in r for rows in runs.values() for r in rows):  # runs whose env logged Episode_Distance
         panels.insert(2, ("walked_m", "walked per ended episode [m]"))
+    if any("terrain_level" in r for rows in runs.values() for r in rows):  # runs on the curriculum grid
+        panels.insert(3, ("terrain_level", "mean terrain level"))
+        panels.insert(4, ("swing_clearance", "swing_clearance [reward/s, as weighted]"))
     fig, axes = plt.subplots(len(panels), 2, figsize=(11, 3.0 * len(panels)), squeeze=False)
     for i, (key, label) in enumerate(panels):
         for name, rows in runs.items():
