@@ -172,7 +172,7 @@ def _train(args, dist: distributed.DistInfo | None) -> None:
               f"{torch.get_num_threads()} torch threads, {task.env.nthread} physics threads, env seed {args.seed + rank}")
 
     env = G1TagaEnv(task.env, num_envs=num_envs, device=args.device, seed=args.seed + rank)
-    meta = {"task": task.name, "variant": task.variant, "stage": args.stage}
+    meta = {"task": task.name, "variant": task.variant, "stage": args.stage, "settings": list(args.settings)}
     if args.paper:
         meta["paper"] = True
     runner = TagaRunner(env, task.train, log_dir=log_dir, device=args.device, meta=meta)

@@ -376,6 +376,10 @@ class TagaRunner(OnPolicyRunner):
         resume = full or bool(load_cfg.get("iteration"))
         self.episodes_restored = False
         notes: list[str] = []
+        if "settings" in theirs and "settings" in self.meta and list(theirs["settings"]) != list(self.meta["settings"]):
+            # train.py's --set values are not in the task's defaults: a resume without them trains on other numbers
+            notes.append(f"the --set values: the checkpoint was trained with {list(theirs['settings'])}, this run "
+                         f"uses {list(self.meta['settings'])}")
         own_state = True  # False on a rank > 0 without its resume part: its env, generators and logger stay as they are
         if not self.is_rank_zero:
             if resume:

@@ -276,3 +276,22 @@ def test_train_py_resumes_in_the_same_log_dir(tmp_path):
     with pytest.raises(SystemExit, match="needs --checkpoint or the --log_dir"):
         train.main(common + ["--resume"])
     assert train.newest_checkpoint(d).endswith("model_1.pt")
+
+
+def test_a_resume_with_other_set_values_says_so(tmp_path, capsys):
+    d = str(tmp_path / "run")
+    r = make_runner("g1_taga", d)
+    r.meta["settings"] = ["reward.swing_clearance=3.0"]  # as train.py records its --set values
+    r.learn(1, init_at_random_ep_len=True)
+    ckpt = os.path.join(d, "model_0.pt")
+    assert torch.load(ckpt, weights_only=True)["infos"]["meta"]["settings"] == ["reward.swing_clearance=3.0"]
+    same_sets = make_runner("g1_taga", None, env=r.env)
+    same_sets.meta["settings"] = ["reward.swing_clearance=3.0"]
+    capsys.readouterr()
+    same_sets.load(ckpt)
+    assert "--set values" not in capsys.readouterr().out
+    other = make_runner("g1_taga", None, env=r.env)
+    other.meta["settings"] = []
+    other.load(ckpt)
+    out = capsys.readouterr().out
+    assert "--set values: the checkpoint was trained with ['reward.swing_clearance=3.0'], this run uses []" in out

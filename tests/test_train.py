@@ -25,7 +25,7 @@ def test_checkpoint_is_written_atomically_with_metadata(run_dir):
     assert "model_0.pt" in pts
     assert not [f for f in files if f.startswith(".tmp_")]  # no half-written file left behind
     ckpt = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)
-    assert ckpt["infos"]["meta"] == {"task": "g1_taga", "variant": "taga", "stage": 1}
+    assert ckpt["infos"]["meta"] == {"task": "g1_taga", "variant": "taga", "stage": 1, "settings": []}
     for key in ("actor_state_dict", "critic_state_dict", "cmoe_state_dict", "discriminator_state_dict"):
         assert key in ckpt
 
