@@ -8,6 +8,8 @@ mean level against iterations and training wall-clock.
   ``Train/mean_episode_length``, ``Train/mean_reward``).
 * Training wall-clock is the sum of rsl-rl's per-iteration ``Perf/collection_time`` + ``Perf/learning_time``, so
   the gaps between sessions of a resumed run do not count.
+* Per-type mean levels per iteration come from the logs (``Curriculum/level_<type>``) where the env logged them;
+  the per-checkpoint table (``--csv``) and the highest levels come from the checkpoints.
 * Per-type levels are read from every checkpoint's env state (``env_state["curriculum"]``: each env's level and
   column; exact-resume checkpoints carry it): the mean level of the envs on each terrain type's columns
   (``terrains.allocate_columns`` of the default grid) and the highest level any env of the type reached.
@@ -49,7 +51,8 @@ def broken(its: list[int], ys: list[float], max_step: float, xs: list[float] | N
 
 
 def load_scalars(run_dirs: list[str]) -> dict[int, dict]:
-    """Per-iteration scalars of every run dir (later dirs win on repeated iterations)."""
+    """Per-iteration scalars of every run dir (later dirs win on repeated iterations); ``type:<name>`` is the
+    mean level of the envs on that terrain type's columns, as the env logs it (``Curriculum/level_<name>``)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: PLC0415
 
     rows: dict[int, dict] = {}
@@ -57,7 +60,8 @@ def load_scalars(run_dirs: list[str]) -> dict[int, dict]:
         acc = EventAccumulator(d, size_guidance={"scalars": 0})
         acc.Reload()
         tags = set(acc.Tags()["scalars"])
-        for col, tag in TAGS.items():
+        per_type = {f"type:{t}": f"Curriculum/level_{t}" for t in terrains.TYPE_NAMES}
+        for col, tag in {**TAGS, **per_type}.items():
             if tag in tags:
                 for ev in acc.Scalars(tag):
                     rows.setdefault(ev.step, {"iteration": ev.step})[col] = ev.value
@@ -67,6 +71,14 @@ def load_scalars(run_dirs: list[str]) -> dict[int, dict]:
         wall += r.get("collect_s", 0.0) + r.get("learn_s", 0.0)
         r["wall_h"] = wall / 3600.0
     return rows
+
+
+def running_mean(ys: np.ndarray, n: int) -> list[float]:
+    """Mean of each value and the up to n - 1 before it."""
+    c = np.cumsum(np.concatenate([[0.0], np.asarray(ys, dtype=np.float64)]))
+    k = np.arange(1, len(ys) + 1)
+    lo = np.maximum(k - n, 0)
+    return list((c[k] - c[lo]) / (k - lo))
 
 
 def column_types(num_rows: int, num_cols: int) -> list[str]:
@@ -136,12 +148,17 @@ def main(argv=None) -> None:
     ax[1].plot(wall, level)
     ax[1].set_xlabel("training wall-clock [h] (collection + update, sessions summed)")
     ax[1].set_ylabel("mean terrain level")
-    for t in types:
+    logged = sorted({k[5:] for r in scalars.values() for k in r if k.startswith("type:")})
+    for t in logged:  # every iteration, from the logs: a 10-iteration running mean
+        xs = [i for i in sorted(scalars) if f"type:{t}" in scalars[i]]
+        ys = np.array([scalars[i][f"type:{t}"] for i in xs])
+        ax[2].plot(*broken(xs, running_mean(ys, 10), 1), label=t, lw=1.0)
+    for t in ([] if logged else types):  # older logs: the checkpoints' env states
         xs = sorted(per_type)
         spacing = float(np.median(np.diff(xs))) if len(xs) > 1 else 1.0
         ax[2].plot(*broken(xs, [per_type[i][t][0] if t in per_type[i] else np.nan for i in xs], 3 * spacing),
                    label=t, marker=".")
-    ax[2].set_xlabel("iteration (checkpoints)")
+    ax[2].set_xlabel("iteration (logged, 10-iteration means)" if logged else "iteration (checkpoints)")
     ax[2].set_ylabel("mean level of the type's envs")
     ax[2].set_title("per terrain type")
     ax[2].legend(fontsize=7, ncol=2)

@@ -153,3 +153,27 @@ def test_ship_checkpoint_records_the_lineage_it_is_given(run_dir, tmp_path):
     assert torch.load(out, weights_only=True)["infos"]["training"]["samples"] == 1 * 2 * 24
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         ship.main([os.path.join(run_dir, "model_0.pt"), out, "--command", "c", "--num_envs", "2", "--record", "x"])
+
+
+def test_curriculum_curve_reads_the_logged_per_type_levels(tmp_path):
+    import importlib.util
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "curriculum_curve.py")
+    spec = importlib.util.spec_from_file_location("curriculum_curve", path)
+    cc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cc)
+    w = SummaryWriter(str(tmp_path))
+    for it in range(4):
+        w.add_scalar("Curriculum/terrain_level", 0.5 * it, it)
+        w.add_scalar("Curriculum/level_gaps", float(it), it)
+        w.add_scalar("Curriculum/level_1_fraction", 0.25, it)  # a level share, not a type
+        w.add_scalar("Perf/collection_time", 1.0, it)
+        w.add_scalar("Perf/learning_time", 8.0, it)
+    w.close()
+    rows = cc.load_scalars([str(tmp_path)])
+    assert [rows[i]["type:gaps"] for i in range(4)] == [0.0, 1.0, 2.0, 3.0]
+    assert not any(k.startswith("type:") and k != "type:gaps" for r in rows.values() for k in r)
+    assert rows[3]["wall_h"] == pytest.approx(4 * 9.0 / 3600)
+    assert cc.running_mean([1.0, 2.0, 3.0, 4.0], 2) == pytest.approx([1.0, 1.5, 2.5, 3.5])
