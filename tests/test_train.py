@@ -11,6 +11,17 @@ import train
 from taga.runner import CheckpointMismatchError
 
 
+def load_script(name: str):
+    """The module of scripts/<name>.py (the scripts are not a package)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     d = str(tmp_path_factory.mktemp("run"))
@@ -102,12 +113,7 @@ def test_checkpoint_onto_another_terrain_keeps_the_learner_not_the_episodes(run_
 
 
 def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "level_probe.py")
-    spec = importlib.util.spec_from_file_location("level_probe", path)
-    level_probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(level_probe)
+    level_probe = load_script("level_probe")
     rows = level_probe.probe(os.path.join(run_dir, "model_0.pt"), level=1, num_envs=4, command_vx=0.5, seconds=0.2)
     assert sum(r["envs"] for r in rows) == 4
     assert all(r["level"] == 1 for r in rows)  # pinned on row 1, not the curriculum's start levels
@@ -119,12 +125,7 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
 
 
 def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "gait_probe.py")
-    spec = importlib.util.spec_from_file_location("gait_probe", path)
-    gait_probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gait_probe)
+    gait_probe = load_script("gait_probe")
     r = gait_probe.probe(os.path.join(run_dir, "model_0.pt"), num_envs=2, command_vx=0.5, seconds=0.6, warmup_s=0.2)
     assert r["envs_kept"] == 2  # 0.6 s from the default pose: nobody has fallen yet
     assert r["double_support"] + r["single_support"] + r["flight"] == pytest.approx(1.0)
@@ -136,12 +137,7 @@ def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):
 
 
 def test_ship_checkpoint_records_the_lineage_it_is_given(run_dir, tmp_path):
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "ship_checkpoint.py")
-    spec = importlib.util.spec_from_file_location("ship_checkpoint", path)
-    ship = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ship)
+    ship = load_script("ship_checkpoint")
     out = str(tmp_path / "shipped.pt")
     ship.main([os.path.join(run_dir, "model_0.pt"), out, "--command", "python train.py --task g1_taga",
                "--num_envs", "2", "--samples", "12345", "--wall_clock_s", "60.5", "--record", "max_level=2"])
@@ -156,14 +152,9 @@ def test_ship_checkpoint_records_the_lineage_it_is_given(run_dir, tmp_path):
 
 
 def test_curriculum_curve_reads_the_logged_per_type_levels(tmp_path):
-    import importlib.util
-
     from torch.utils.tensorboard import SummaryWriter
 
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "curriculum_curve.py")
-    spec = importlib.util.spec_from_file_location("curriculum_curve", path)
-    cc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cc)
+    cc = load_script("curriculum_curve")
     w = SummaryWriter(str(tmp_path))
     for it in range(4):
         w.add_scalar("Curriculum/terrain_level", 0.5 * it, it)
