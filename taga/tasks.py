@@ -156,6 +156,7 @@ reward: standing earned 80-90 % of walking's velocity-tracking reward there and 
 G1_TAGA_GAIT_WEIGHTS: dict[str, float] = {
     "swing_clearance": 10.0,
     "gait_contact": 2.0,
+    "foot_air_time": 10.0,
 }
 """g1_taga's weights of the baseline's two gait-clock terms (the baseline's: 1.0 and 0.5). The TAGA policy's walk
 grew out of stepping in place after a standing phase, and it shuffles: feet scheduled in swing lifted 2-7 mm
@@ -163,7 +164,13 @@ grew out of stepping in place after a standing phase, and it shuffles: feet sche
 baseline's 2.4, steps of ~6 cm (``scripts/gait_probe.py``). So it cannot step over an edge or a 5 cm riser
 whatever it sees: at a 0.10 m gap its feet stop at the edge and it pitches in. At the baseline's weights the
 shuffle earned 5 % of the clearance term and about half of the contact-schedule term; at swing_clearance 3.0 the
-clearance stayed at a few millimetres (docs/results.md, "TAGA over the terrains" 2i)."""
+clearance stayed at a few millimetres (docs/results.md, "TAGA over the terrains" 2i). At 10.0 and 2.0 the feet
+rose (swing height median 3.1 cm, p90 8.3 cm at iteration 2330) but the steps stayed short: 7.2 touchdowns per
+second, 0.11 s swings against the clock's 0.36 s, ~7 cm steps where a 0.10 m gap needs ~0.3 m. So the paper's
+foot air time term (App. C.2: in single stance, the shorter of the stance foot's contact time and the swing foot's
+air time, clipped at 0.4 s) joins at 10.0 instead of the paper's 0.25, where a 0.11 s shuffle earns a third of
+what the clock's swing earns; at 0.25 that difference is ~0.02 per second against the ~8 the other terms pay
+(docs/results.md 2j)."""
 
 
 G1_MLP_CPU_NUM_ENVS = 256

@@ -178,6 +178,42 @@ def test_unknown_task_and_override_are_rejected():
         make_env("g1_mlp", 2, terrain__kind="lava")
 
 
+def test_gait_log_counts_touchdowns_swings_and_step_length():
+    env = make_env("g1_mlp", 2, seed=0)
+    dt = env.dt
+    env.last_contact[:] = True
+    env.air_time[:] = 0.0
+    env.gait_log[:] = 0.0
+    both, left_up = torch.tensor([[True, True]] * 2), torch.tensor([[False, True], [True, True]])
+    for contact in [left_up] * 4 + [both]:  # env 0 lifts its left foot for 4 steps and puts it down; env 1 stands
+        env._update_gait_timers(contact)
+    assert env.gait_log[0].tolist() == pytest.approx([1.0, 5 * dt])  # the swing as last_air_time counts it
+    assert float(env.last_air_time[0, 0]) == pytest.approx(5 * dt)
+    assert env.gait_log[1].tolist() == [0.0, 0.0]
+    env.np_qpos[0, 0] = env.spawn_pos[0, 0].item() + 0.3
+    env.np_qpos[1, 0] = env.spawn_pos[1, 0].item()
+    env.sim_steps[:] = 100  # 2 s episodes
+    env.batch.forward()
+    env._state = env._build_state(advance=False)
+    log = {}
+    env._log_episodes(torch.tensor([0, 1]), {}, torch.zeros(2, dtype=torch.bool), log)
+    assert float(log["Gait/touchdowns_per_s"]) == pytest.approx((1 / (100 * dt) + 0.0) / 2)
+    assert float(log["Gait/swing_s"]) == pytest.approx(5 * dt)
+    assert float(log["Gait/step_length_m"]) == pytest.approx(0.3, abs=1e-4)  # 0.3 m walked over one touchdown
+    env._reset_envs(torch.tensor([0]))
+    assert env.gait_log[0].tolist() == [0.0, 0.0]
+
+
+def test_a_state_without_the_gait_log_loads_with_a_note():
+    env = make_env("g1_mlp", 2, seed=0)
+    env.gait_log[:] = 3.0
+    state = env.state_dict()
+    del state["episodes"]["gait_log"]  # a checkpoint written before the gait log existed
+    notes = env.load_state_dict(state)
+    assert any("gait_log" in n for n in notes)
+    assert env.gait_log.abs().sum() == 0
+
+
 def test_curriculum_promotes_walkers_and_demotes_stragglers():
     env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
     assert env.terrain.curriculum and env.terrain.num_rows == 10

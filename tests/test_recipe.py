@@ -103,6 +103,9 @@ def test_taga_recipe_adds_the_papers_forward_progress_penalty_and_stronger_gait_
     for term in ("swing_clearance", "gait_contact"):  # the baseline keeps its own gait weights
         assert mlp.env.reward_weights[term] == G1_MLP_REWARD_WEIGHTS[term] < G1_TAGA_GAIT_WEIGHTS[term]
     assert taga.env.reward_weights["forward_progress"] == REWARD_TABLE["forward_progress"].stage1  # the paper's weight
+    # the paper's foot air time term, raised from its table weight for g1_taga only (step length)
+    assert taga.env.reward_weights["foot_air_time"] == G1_TAGA_GAIT_WEIGHTS["foot_air_time"] > REWARD_TABLE["foot_air_time"].stage1
+    assert "foot_air_time" not in mlp.env.reward_weights
     assert "forward_progress" not in mlp.env.reward_weights
 
 

@@ -162,6 +162,9 @@ class G1TagaEnv(VecEnv):
         self.last_air_time = z(B, 2)
         self.last_contact_time = z(B, 2)
         self.last_contact = torch.zeros(B, 2, dtype=torch.bool, device=dev)
+        self.gait_log = z(B, 2)
+        """Per running episode: touchdowns of both feet, and the summed air time of the swings they ended [s]
+        (logged as Gait/* when the episode ends: what scripts/gait_probe.py measures, seen during training)."""
         # The sensors' latest outputs (numba kernels write them in place on the CPU; device sensors on their device);
         # depth frames are held between camera refreshes.
         self._depth_held = torch.ones(B, *layout.DEPTH_SHAPE, device=self._sensor_device)
@@ -394,6 +397,8 @@ class G1TagaEnv(VecEnv):
         first_air = ~contact & self.last_contact
         self.last_air_time = torch.where(first_contact, self.air_time + dt, self.last_air_time)
         self.last_contact_time = torch.where(first_air, self.contact_time + dt, self.last_contact_time)
+        swings = torch.where(first_contact, self.air_time + dt, torch.zeros_like(self.air_time))
+        self.gait_log = self.gait_log + torch.stack([first_contact.sum(-1).float(), swings.sum(-1)], dim=-1)
         self.air_time = torch.where(contact, torch.zeros_like(self.air_time), self.air_time + dt)
         self.contact_time = torch.where(contact, self.contact_time + dt, torch.zeros_like(self.contact_time))
         self.last_contact = contact
@@ -614,6 +619,7 @@ class G1TagaEnv(VecEnv):
         self.last_air_time[ids] = 0.0
         self.last_contact_time[ids] = 0.0
         self.last_contact[ids] = False
+        self.gait_log[ids] = 0.0
         gait_phase = self.gait_phase.clone()
         gait_phase[ids] = 0.0
         self.gait_phase = gait_phase
@@ -795,6 +801,11 @@ class G1TagaEnv(VecEnv):
         walked, commanded = self._episode_distances(ids)
         log["Episode_Distance/walked_m"] = walked.mean()
         log["Episode_Distance/commanded_m"] = commanded.mean()
+        # the step the policy takes (a shuffle survives and tracks, but spans no gap: docs/results.md 2i)
+        touchdowns, swing_s = self.gait_log[ids].sum(dim=0)
+        log["Gait/touchdowns_per_s"] = (self.gait_log[ids, 0] / ep_s).mean()
+        log["Gait/swing_s"] = swing_s / touchdowns.clamp(min=1.0)
+        log["Gait/step_length_m"] = walked.sum() / touchdowns.clamp(min=1.0)
         if self.terrain.curriculum:
             log["Curriculum/terrain_level"] = self.levels.float().mean()
             hist = torch.bincount(self.levels, minlength=self.terrain.num_rows).float() / self.num_envs
@@ -812,9 +823,12 @@ class G1TagaEnv(VecEnv):
     _EPISODE_TENSORS = (
         "episode_length_buf", "sim_steps", "actions", "prev_actions", "commands", "target_heading", "proprio_hist",
         "air_time", "contact_time", "last_air_time", "last_contact_time", "last_contact", "depth_clock", "spawn_pos",
-        "tile_origin_height", "_standing", "_fresh", "gait_phase",
+        "tile_origin_height", "_standing", "_fresh", "gait_phase", "gait_log",
     )  # fmt: skip
     """Per-env tensors that carry a running episode from one step to the next (restored by assignment)."""
+
+    _LATER_EPISODE_TENSORS = ("gait_log",)
+    """Episode tensors added after STATE_FORMAT 1 checkpoints were shipped: loading one without them zeroes them."""
 
     _BUILD_OUTPUTS = ("_pelvis_quat", "_pelvis_pos", "_pelvis_lin_vel_w", "_pelvis_ang_vel_w", "_amp_root_height")
     """Tensors ``_build_state`` sets beside the MdpState (saved with it when the env has them)."""
@@ -901,7 +915,8 @@ class G1TagaEnv(VecEnv):
         if ep is None:
             return
         for name in self._EPISODE_TENSORS:
-            check(name, ep[name], getattr(self, name))
+            if name in ep or name not in self._LATER_EPISODE_TENSORS:
+                check(name, ep[name], getattr(self, name))
         check("MuJoCo state", ep["mj_state"], self.sim.get_rows())
         if ep["model_fields"] and self.batch is None:
             raise ValueError("env state has per-env model fields (a stage-2 C-backend run); this env's backend has none")
@@ -971,6 +986,10 @@ class G1TagaEnv(VecEnv):
         self.sim.set_rows(ep["mj_state"].cpu().numpy())
 
         for name in self._EPISODE_TENSORS:
+            if name in self._LATER_EPISODE_TENSORS and name not in ep:
+                notes.append(f"{name} (the checkpoint predates it: its running episodes start at 0)")
+                getattr(self, name).zero_()
+                continue
             put(name, ep[name])
         for part in ("dr", "obs_noise"):
             if part in ep:  # their state lives on the CPU
