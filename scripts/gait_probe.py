@@ -13,6 +13,8 @@ step is sampled. Reported:
 * ``swing_airborne``: share of those scheduled-swing foot-steps with the foot off the ground;
 * ``double_support`` / ``single_support`` / ``flight``: share of env-steps with two, one or no foot in contact;
 * ``swing_s``: mean duration of the swings completed in the window (the clock schedules 45 % of its period);
+  ``swing_s_median``, and ``taps``: the share of those swings with the foot up for one or two policy steps
+  (a foot that touches down and lifts again inside its scheduled swing, or a flickering stance contact);
 * ``touchdowns_per_s``: completed swings per env-second, both feet together.
 
 A policy that shuffles (feet sliding, lifted a few millimetres) cannot step over an edge or a riser, whatever it
@@ -82,7 +84,11 @@ def probe(checkpoint: str, num_envs: int = 16, command_vx: float = 0.5, seconds:
         "swing_airborne": float(torch.cat(airborne).float().mean()),
         "double_support": float((n == 2).float().mean()), "single_support": float((n == 1).float().mean()),
         "flight": float((n == 0).float().mean()),
-        "swing_s": float(sw.mean()) if sw.numel() else 0.0, "touchdowns_per_s": float(sw.numel() / env_seconds),
+        "swing_s": float(sw.mean()) if sw.numel() else 0.0,
+        "swing_s_median": float(sw.median()) if sw.numel() else 0.0,
+        # one or two policy steps in the air: the env's swing time counts the touchdown step too (air_time + dt)
+        "taps": float((sw <= 3.0 * dt + 1e-6).float().mean()) if sw.numel() else 0.0,
+        "touchdowns_per_s": float(sw.numel() / env_seconds),
     }
 
 
