@@ -156,7 +156,6 @@ reward: standing earned 80-90 % of walking's velocity-tracking reward there and 
 G1_TAGA_GAIT_WEIGHTS: dict[str, float] = {
     "swing_clearance": 10.0,
     "gait_contact": 2.0,
-    "foot_air_time": 10.0,
 }
 """g1_taga's weights of the baseline's two gait-clock terms (the baseline's: 1.0 and 0.5). The TAGA policy's walk
 grew out of stepping in place after a standing phase, and it shuffles: feet scheduled in swing lifted 2-7 mm
@@ -166,11 +165,18 @@ whatever it sees: at a 0.10 m gap its feet stop at the edge and it pitches in. A
 shuffle earned 5 % of the clearance term and about half of the contact-schedule term; at swing_clearance 3.0 the
 clearance stayed at a few millimetres (docs/results.md, "TAGA over the terrains" 2i). At 10.0 and 2.0 the feet
 rose (swing height median 3.1 cm, p90 8.3 cm at iteration 2330) but the steps stayed short: 7.2 touchdowns per
-second, 0.11 s swings against the clock's 0.36 s, ~7 cm steps where a 0.10 m gap needs ~0.3 m. So the paper's
-foot air time term (App. C.2: in single stance, the shorter of the stance foot's contact time and the swing foot's
-air time, clipped at 0.4 s) joins at 10.0 instead of the paper's 0.25, where a 0.11 s shuffle earns a third of
-what the clock's swing earns; at 0.25 that difference is ~0.02 per second against the ~8 the other terms pay
-(docs/results.md 2j)."""
+second, 0.11 s swings against the clock's 0.36 s. Half of the swings were one- or two-step taps: the heel lifts,
+the toe drags (G1_TAGA_CLEARANCE_AT_LOWEST_POINT; docs/results.md 2j)."""
+
+
+G1_TAGA_CLEARANCE_AT_LOWEST_POINT = True
+"""g1_taga measures its swing clearance at each foot's lowest sole corner (``RewardParams.clearance_at_lowest_point``),
+the baseline at the sole site. With the site the TAGA policy (iteration 2330) earned clearance with a tilted foot:
+42 % of its scheduled-swing foot-steps had a toe or heel on the ground, the sole site up to 3.1 cm (p90) above it,
+and half of its swings were taps of one or two policy steps; the step stayed ~7 cm long. At the lowest corner its
+clearance halves (0.43 -> 0.22 of the target), the blind baseline's barely changes (0.92 -> 0.85). The paper's foot air time term at 10.0 (its table: 0.25) did not
+lengthen the swings in 160 iterations (0.10 s) and the mean level fell 0.74 -> 0.51 (docs/results.md 2j)."""
+
 
 
 G1_MLP_CPU_NUM_ENVS = 256
@@ -251,6 +257,7 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool
         _apply_walking_recipe(env)
         env.reward_weights.update(G1_TAGA_RECIPE_TERMS)
         env.reward_weights.update(G1_TAGA_GAIT_WEIGHTS)
+        env.rewards.clearance_at_lowest_point = G1_TAGA_CLEARANCE_AT_LOWEST_POINT
     clock = [] if paper else ["gait"]
     actor_groups = ["proprio", *clock, "height_scan"] + (["depth"] if env.observations.depth else [])
     actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "obs_normalization": True,

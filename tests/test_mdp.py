@@ -245,3 +245,33 @@ def test_swing_clearance_pays_scheduled_swing_feet_up_to_the_target():
     height = torch.tensor([[0.05, 0.04], [0.2, 0.3]])
     s = make_state(B=2, gait_phase=phase, foot_height=height)
     assert torch.allclose(R.swing_clearance(s, P), torch.tensor([0.04 / 0.08, 1.0]))
+
+
+def test_lowest_sole_height_is_the_lowest_tilted_sole_corner():
+    # random foot orientations: the formula against the corners (+-a, +-b, 0) rotated explicitly
+    gen = torch.Generator().manual_seed(0)
+    axis = torch.nn.functional.normalize(torch.randn(64, 3, generator=gen), dim=-1)
+    angle = torch.rand(64, 1, generator=gen) * 0.6
+    k = torch.zeros(64, 3, 3)
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    k = k - k.transpose(1, 2)
+    rot = torch.eye(3) + torch.sin(angle)[..., None] * k + (1 - torch.cos(angle))[..., None] * (k @ k)  # Rodrigues
+    a, b = P.sole_half_length, P.sole_half_width
+    corners = torch.tensor([[sx * a, sy * b, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    expected = 0.05 + (rot @ corners.T)[:, 2].min(dim=-1).values  # world z of the lowest corner, site 5 cm up
+    g_foot = rot.transpose(1, 2) @ torch.tensor([0.0, 0.0, -1.0])  # projected gravity in the foot frame
+    s = make_state(B=32, foot_gravity=g_foot.reshape(32, 2, 3), foot_height=torch.full((32, 2), 0.05))
+    torch.testing.assert_close(R.lowest_sole_height(s, P).flatten(), expected, atol=1e-6, rtol=0)
+
+
+def test_swing_clearance_at_the_lowest_point_does_not_pay_a_dragged_toe():
+    pitch = math.radians(20.0)  # toe down: the site 5 cm up, the toe 8.5 cm ahead of it 2.9 cm lower
+    g = torch.tensor([[math.sin(pitch), 0.0, -math.cos(pitch)], [0.0, 0.0, -1.0]])
+    s = make_state(B=1, gait_phase=torch.tensor([[0.7, 0.2]]), foot_height=torch.tensor([[0.05, 0.0]]),
+                   foot_gravity=g.unsqueeze(0))
+    at_site = R.swing_clearance(s, P)
+    at_lowest = R.swing_clearance(s, R.RewardParams(clearance_at_lowest_point=True))
+    assert float(at_site) == pytest.approx(0.05 / 0.08)
+    assert float(at_lowest) == pytest.approx((0.05 - P.sole_half_length * math.sin(pitch)) / 0.08, abs=1e-6)
+    flat = make_state(B=1, gait_phase=torch.tensor([[0.7, 0.2]]), foot_height=torch.tensor([[0.05, 0.0]]))
+    assert float(R.swing_clearance(flat, R.RewardParams(clearance_at_lowest_point=True))) == pytest.approx(0.05 / 0.08)

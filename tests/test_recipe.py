@@ -103,9 +103,8 @@ def test_taga_recipe_adds_the_papers_forward_progress_penalty_and_stronger_gait_
     for term in ("swing_clearance", "gait_contact"):  # the baseline keeps its own gait weights
         assert mlp.env.reward_weights[term] == G1_MLP_REWARD_WEIGHTS[term] < G1_TAGA_GAIT_WEIGHTS[term]
     assert taga.env.reward_weights["forward_progress"] == REWARD_TABLE["forward_progress"].stage1  # the paper's weight
-    # the paper's foot air time term, raised from its table weight for g1_taga only (step length)
-    assert taga.env.reward_weights["foot_air_time"] == G1_TAGA_GAIT_WEIGHTS["foot_air_time"] > REWARD_TABLE["foot_air_time"].stage1
-    assert "foot_air_time" not in mlp.env.reward_weights
+    # g1_taga's swing clearance is measured at the lowest sole corner, the baseline's at the sole site
+    assert taga.env.rewards.clearance_at_lowest_point and not mlp.env.rewards.clearance_at_lowest_point
     assert "forward_progress" not in mlp.env.reward_weights
 
 

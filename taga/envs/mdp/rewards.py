@@ -57,6 +57,15 @@ class RewardParams:
     """Gait clock (baseline terms): a leg is scheduled in stance while its phase is below this."""
     swing_height: float = 0.08
     """Gait clock (baseline terms): target sole height of a swing foot above the terrain [m]."""
+    clearance_at_lowest_point: bool = False
+    """Swing clearance (baseline term): measure a foot's height at the lowest point of its sole (toe or heel,
+    from the foot's tilt) instead of at its sole site, so a foot that lifts its heel and drags its toe earns
+    nothing."""
+    sole_half_length: float = 0.085
+    """Distance from the G1 sole site to its toe and heel spheres along the foot [m] (URDF: 0.12 and -0.05 m
+    about the site's 0.035)."""
+    sole_half_width: float = 0.03
+    """Distance from the G1 sole site to its outer sole spheres across the foot [m]."""
 
 
 Term = Callable[[MdpState, RewardParams], torch.Tensor]
@@ -280,11 +289,21 @@ def swing_height(s: MdpState, p: RewardParams) -> torch.Tensor:
     return (air * (s.foot_height - p.swing_height).square()).sum(-1)
 
 
+def lowest_sole_height(s: MdpState, p: RewardParams) -> torch.Tensor:
+    """(B, 2) height above the terrain of each foot's lowest sole corner [m]: the sole site's height less the
+    corners' drop under the foot's tilt, a |g_x| + b |g_y| for the projected gravity g in the foot frame (a, b the
+    sole's half length and width)."""
+    g = s.foot_gravity
+    return s.foot_height - p.sole_half_length * g[..., 0].abs() - p.sole_half_width * g[..., 1].abs()
+
+
 def swing_clearance(s: MdpState, p: RewardParams) -> torch.Tensor:
     """Sum over the feet scheduled in swing of their sole height above the terrain as a fraction of the target
-    height, capped at 1: a dense pull to lift each foot when its clock says so."""
+    height, capped at 1: a dense pull to lift each foot when its clock says so. With
+    ``clearance_at_lowest_point`` the height is the lowest sole corner's (``lowest_sole_height``)."""
     swing = (s.gait_phase >= p.stance_fraction).float()
-    return (swing * (s.foot_height / p.swing_height).clamp(0.0, 1.0)).sum(-1)
+    height = lowest_sole_height(s, p) if p.clearance_at_lowest_point else s.foot_height
+    return (swing * (height / p.swing_height).clamp(0.0, 1.0)).sum(-1)
 
 
 BASELINE_TERMS: dict[str, Term] = {
