@@ -27,6 +27,9 @@ COLUMNS = {
     "time_out": "Episode_Termination/time_out",
     "walked_m": "Episode_Distance/walked_m",
     "commanded_m": "Episode_Distance/commanded_m",
+    "touchdowns_per_s": "Gait/touchdowns_per_s",
+    "swing_s": "Gait/swing_s",
+    "step_length_m": "Gait/step_length_m",
     "learning_rate": "Loss/learning_rate",
     "lr_min": "Loss/lr_min",
     "lr_max": "Loss/lr_max",
@@ -83,6 +86,9 @@ def plot(runs: dict[str, list[dict]], out: str, samples_per_it: dict[str, int]) 
     if any("terrain_level" in r for rows in runs.values() for r in rows):  # runs on the curriculum grid
         panels.insert(3, ("terrain_level", "mean terrain level"))
         panels.insert(4, ("swing_clearance", "swing_clearance [reward/s, as weighted]"))
+    if any("swing_s" in r for rows in runs.values() for r in rows):  # runs whose env logged Gait/*
+        panels.insert(-1, ("touchdowns_per_s", "touchdowns per env-second"))
+        panels.insert(-1, ("swing_s", "mean swing of the ended episodes [s]"))
     fig, axes = plt.subplots(len(panels), 2, figsize=(11, 3.0 * len(panels)), squeeze=False)
     for i, (key, label) in enumerate(panels):
         for name, rows in runs.items():

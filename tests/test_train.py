@@ -169,3 +169,26 @@ def test_curriculum_curve_reads_the_logged_per_type_levels(tmp_path):
     assert not any(k.startswith("type:") and k != "type:gaps" for r in rows.values() for k in r)
     assert rows[3]["wall_h"] == pytest.approx(4 * 9.0 / 3600)
     assert cc.running_mean([1.0, 2.0, 3.0, 4.0], 2) == pytest.approx([1.0, 1.5, 2.5, 3.5])
+
+
+def test_plot_training_reads_the_gait_logs_into_csv_and_png(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    pt = load_script("plot_training")
+    run = tmp_path / "run"
+    w = SummaryWriter(str(run))
+    for it in range(3):
+        w.add_scalar("Train/mean_episode_length", 100.0 + it, it)
+        w.add_scalar("Curriculum/terrain_level", 0.5 * it, it)
+        w.add_scalar("Gait/touchdowns_per_s", 7.0 - it, it)
+        w.add_scalar("Gait/swing_s", 0.1 * (it + 1), it)
+    w.close()
+    rows = pt.load_run(str(run))
+    assert [r["touchdowns_per_s"] for r in rows] == [7.0, 6.0, 5.0]
+    assert [r["swing_s"] for r in rows] == pytest.approx([0.1, 0.2, 0.3])
+    assert "track_lin_vel" not in rows[0]  # a tag the run did not log stays out
+    pt.write_csv(rows, str(tmp_path / "c.csv"))
+    header, first = open(tmp_path / "c.csv").read().splitlines()[:2]
+    assert "swing_s" in header.split(",") and first.split(",")[header.split(",").index("touchdowns_per_s")] == "7.0"
+    pt.plot({"run": rows}, str(tmp_path / "c.png"), {"run": 10})
+    assert (tmp_path / "c.png").stat().st_size > 1000
