@@ -192,3 +192,26 @@ def test_plot_training_reads_the_gait_logs_into_csv_and_png(tmp_path):
     assert "swing_s" in header.split(",") and first.split(",")[header.split(",").index("touchdowns_per_s")] == "7.0"
     pt.plot({"run": rows}, str(tmp_path / "c.png"), {"run": 10})
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_kl_share_splits_the_adam_step_over_every_actor_parameter(run_dir):
+    ks = load_script("kl_share")
+    mu, std = torch.zeros(3, 29), torch.ones(3, 29)
+    assert ks.gaussian_kl(mu, std, mu, std) == 0.0
+    assert ks.gaussian_kl(mu, std, mu + 1.0, std) == pytest.approx(0.5 * 29)  # (mu0 - mu1)^2 / 2 per dimension
+    assert ks.gaussian_kl(mu, std, mu, 2 * std) == pytest.approx(29 * (torch.log(torch.tensor(2.0)).item() + 1 / 8 - 0.5))
+    assert ks.group_of("net.decoder.experts.3.0.weight") == "net.decoder.experts"
+    assert ks.group_of("net.proprio_encoder.0.bias") == "net.proprio_encoder"
+    assert ks.group_of("distribution.std_param") == "distribution"
+    r = ks.kl_shares(os.path.join(run_dir, "model_0.pt"), num_envs=2, steps=4)
+    sd = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)["actor_state_dict"]
+    trained = sum(v.numel() for k, v in sd.items() if not k.startswith("obs_normalizer"))
+    assert sum(g["params"] for g in r["groups"].values()) == trained  # every trainable parameter in one group
+    assert r["total_kl"] > 0.0 and all(g["kl"] >= 0.0 for g in r["groups"].values())
+    assert {"distribution", "net.proprio_encoder", "net.decoder.experts"} <= set(r["groups"])
+    assert set(r["inputs"]) == {"proprio", "gait", "height_scan", "depth"} and all(v >= 0.0 for v in r["inputs"].values())
+    assert r["inputs"]["proprio"] > 0.0  # two envs' proprio histories differ, and the action reads them
+    assert [g["target"] for g in r["gaze"]] == [None, *ks.GAZE_TARGETS]
+    assert r["gaze"][0]["action_kl"] == 0.0  # the gaze as trained: the policy itself
+    xs = [g["roi_x_m"] for g in r["gaze"][1:]]
+    assert xs == sorted(xs) and -0.7 <= xs[0] and xs[-1] <= 1.3  # moved forward, inside the scan
