@@ -453,3 +453,42 @@ def test_clock_group_joins_the_proprio_input():
     assert not torch.allclose(actor(obs), actor(shifted))
     # without the clock group in the set the actor is the paper's (480 inputs)
     assert make_actor("taga", obs).obs_dim == 480
+
+
+def test_point_features_normalise_z_and_renormalise_without_changing_the_features():
+    from taga.modules.layers import PointFeatures
+
+    torch.manual_seed(0)
+    pts = torch.randn(4, 3, 11, 11) * torch.tensor([0.6, 0.6, 0.3])[:, None, None] + torch.tensor([0.3, 0.0, -0.78])[:, None, None]
+    raw = PointFeatures((8, 8), 16, "elu")  # identity normalisation: raw points
+    norm = copy.deepcopy(raw)
+    before = raw(pts)
+    norm.renormalise(-0.78, 0.1)
+    assert norm.point_offset.tolist() == pytest.approx([0.0, 0.0, -0.78]) and norm.point_scale.tolist() == pytest.approx([1.0, 1.0, 0.1])
+    torch.testing.assert_close(norm(pts), before, atol=1e-5, rtol=1e-5)  # same features, other parameterisation
+    # the z the layers see is now (z + 0.78) / 0.1: the first layer's z weights shrank by the scale
+    torch.testing.assert_close(norm.coord_mlp[0].weight[:, 2], raw.coord_mlp[0].weight[:, 2] * 0.1)
+    norm.renormalise(0.0, 1.0)  # and back
+    torch.testing.assert_close(norm(pts), before, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="positive"):
+        norm.renormalise(0.0, 0.0)
+
+
+def test_actor_point_normalisation_comes_from_the_config_and_old_state_dicts_load_raw():
+    obs = make_obs(5)
+    actor = make_actor("taga", obs)
+    pf = actor.net.point_features
+    cfg = TagaConfig()
+    assert pf.point_offset.tolist() == pytest.approx([0.0, 0.0, cfg.point_z_reference])
+    assert pf.point_scale.tolist() == pytest.approx([1.0, 1.0, cfg.point_z_scale])
+    sd = actor.state_dict()
+    assert "net.point_features.point_offset" in sd and "net.point_features.point_scale" in sd
+    # a checkpoint from before the normalisation: no buffers; it loads strictly, with the identity (raw points)
+    old = {k: v for k, v in sd.items() if not k.startswith("net.point_features.point_")}
+    raw = make_actor("taga", obs)
+    raw.load_state_dict(old)
+    assert raw.net.point_features.point_offset.tolist() == [0.0, 0.0, 0.0]
+    assert raw.net.point_features.point_scale.tolist() == [1.0, 1.0, 1.0]
+    moved = copy.deepcopy(raw)
+    moved.net.point_features.renormalise(cfg.point_z_reference, cfg.point_z_scale)
+    torch.testing.assert_close(moved(obs), raw(obs), atol=1e-5, rtol=1e-5)

@@ -205,7 +205,8 @@ def test_kl_share_splits_the_adam_step_over_every_actor_parameter(run_dir):
     assert ks.group_of("distribution.std_param") == "distribution"
     r = ks.kl_shares(os.path.join(run_dir, "model_0.pt"), num_envs=2, steps=4)
     sd = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)["actor_state_dict"]
-    trained = sum(v.numel() for k, v in sd.items() if not k.startswith("obs_normalizer"))
+    buffers = ("obs_normalizer.", "net.point_features.point_offset", "net.point_features.point_scale")
+    trained = sum(v.numel() for k, v in sd.items() if not k.startswith(buffers))
     assert sum(g["params"] for g in r["groups"].values()) == trained  # every trainable parameter in one group
     assert r["total_kl"] > 0.0 and all(g["kl"] >= 0.0 for g in r["groups"].values())
     assert {"distribution", "net.proprio_encoder", "net.decoder.experts"} <= set(r["groups"])
@@ -215,3 +216,33 @@ def test_kl_share_splits_the_adam_step_over_every_actor_parameter(run_dir):
     assert r["gaze"][0]["action_kl"] == 0.0  # the gaze as trained: the policy itself
     xs = [g["roi_x_m"] for g in r["gaze"][1:]]
     assert xs == sorted(xs) and -0.7 <= xs[0] and xs[-1] <= 1.3  # moved forward, inside the scan
+
+
+def test_renormalise_points_keeps_the_policy_and_its_resume_sidecar(run_dir, tmp_path):
+    from evaluate import load_policy
+    from taga.envs.g1_env import G1TagaEnv
+    from taga.runner import resume_sidecar
+
+    rp = load_script("renormalise_points")
+    src = os.path.join(run_dir, "model_0.pt")
+    out = str(tmp_path / "renorm" / "model_0.pt")
+    rp.main([src, out, "--z_reference", "0.0", "--z_scale", "1.0"])  # back to raw points
+    ckpt = torch.load(out, weights_only=True)
+    sd = ckpt["actor_state_dict"]
+    assert sd["net.point_features.point_offset"].tolist() == [0.0, 0.0, 0.0]
+    assert sd["net.point_features.point_scale"].tolist() == [1.0, 1.0, 1.0]
+    src_ckpt = torch.load(src, weights_only=True)
+    assert not torch.equal(sd["net.point_features.coord_mlp.0.weight"], src_ckpt["actor_state_dict"]["net.point_features.coord_mlp.0.weight"])
+    if "resume_file" in src_ckpt:
+        assert os.path.isfile(resume_sidecar(out)) and ckpt["resume_file"]["token"] == src_ckpt["resume_file"]["token"]
+    factory, before = load_policy(src)
+    _, after = load_policy(out)
+    env = G1TagaEnv(factory().env, num_envs=2, seed=0)
+    try:
+        obs = env.get_observations()
+        with torch.inference_mode():
+            torch.testing.assert_close(after(obs), before(obs), atol=1e-4, rtol=1e-4)  # the same policy
+    finally:
+        env.close()
+    with pytest.raises(SystemExit, match="another file"):
+        rp.main([src, src])

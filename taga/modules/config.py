@@ -83,6 +83,17 @@ class TagaConfig:
     coord_hidden_dim: int = 16
     """Width of the coordinate MLP (3 -> hidden -> hidden) over each cropped point's xyz."""
 
+    point_z_reference: float = -0.78
+    """Height the point features subtract from each cropped point's z [m, pelvis-relative yaw frame]: flat ground
+    under the walking G1 (the scan's mean z there). Ours: the paper leaves the scan's scaling open."""
+
+    point_z_scale: float = 0.1
+    """Height the point features divide the offset z by [m]: a 10 cm riser is one unit, as one standard deviation
+    of a (normalised) proprio channel. Raw, in metres, a 2 cm height difference moved the point features' input 50
+    times less than a proprio channel's standard deviation, and the trained policy ignored the heights
+    (docs/results.md, "TAGA over the terrains" 2k). Checkpoints without the normalisation load with 0 and 1
+    (``PointFeatures``)."""
+
     proj_hidden_dim: int = 128
     """Hidden width of the query head f_proj ([e_p, e_d] -> hidden -> embed_dim)."""
 

@@ -133,8 +133,14 @@ class PointFeatures(nn.Module):
     :class:`PointCrossAttention`.
     """
 
-    def __init__(self, patch_channels: tuple[int, int], coord_hidden_dim: int, activation: str):
+    def __init__(self, patch_channels: tuple[int, int], coord_hidden_dim: int, activation: str,
+                 z_reference: float = 0.0, z_scale: float = 1.0):
         super().__init__()
+        if z_scale <= 0.0:
+            raise ValueError(f"z_scale must be positive, got {z_scale}")
+        # the points enter as ((x, y, (z - z_reference) / z_scale)); buffers, so a checkpoint carries its own
+        self.register_buffer("point_offset", torch.tensor([0.0, 0.0, float(z_reference)]))
+        self.register_buffer("point_scale", torch.tensor([1.0, 1.0, float(z_scale)]))
         c1, c2 = (int(v) for v in patch_channels)
         self.cnn = nn.Sequential(
             nn.Conv2d(3, c1, kernel_size=3, padding=1, padding_mode="replicate"),
@@ -150,7 +156,32 @@ class PointFeatures(nn.Module):
         )
         self.out_dim = c2 + coord_hidden_dim
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # a checkpoint from before the normalisation was trained on raw points: it loads with the identity
+        for name, identity in (("point_offset", torch.zeros(3)), ("point_scale", torch.ones(3))):
+            state_dict.setdefault(prefix + name, identity.to(getattr(self, name)))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def renormalise(self, z_reference: float, z_scale: float) -> None:
+        """Set the z normalisation and re-parameterise the first convolution and the first coordinate layer so
+        that the features stay what they were: a trained model moves to another input scaling without changing
+        its output (the convolution's replicate padding commutes with the affine map)."""
+        if z_scale <= 0.0:
+            raise ValueError(f"z_scale must be positive, got {z_scale}")
+        old_off, old_scale = self.point_offset[2].item(), self.point_scale[2].item()
+        conv, lin = self.cnn[0], self.coord_mlp[0]
+        with torch.no_grad():
+            # raw z = old_scale * u_old + old_off = z_scale * u_new + z_reference: u_old = a u_new + c
+            a, c = z_scale / old_scale, (z_reference - old_off) / old_scale
+            conv.bias += c * conv.weight[:, 2].sum(dim=(-1, -2))
+            conv.weight[:, 2] *= a
+            lin.bias += c * lin.weight[:, 2]
+            lin.weight[:, 2] *= a
+            self.point_offset[2] = z_reference
+            self.point_scale[2] = z_scale
+
     def forward(self, points: torch.Tensor) -> torch.Tensor:
+        points = (points - self.point_offset[:, None, None]) / self.point_scale[:, None, None]
         feat = self.cnn(points).flatten(2).transpose(1, 2)  # (B, N, c2)
         coords = self.coord_mlp(points.flatten(2).transpose(1, 2))  # (B, N, coord_hidden)
         return torch.cat([feat, coords], dim=-1)
