@@ -54,8 +54,13 @@ def group_of(name: str) -> str:
 
 
 def gaussian_kl(mu0: torch.Tensor, std0: torch.Tensor, mu1: torch.Tensor, std1: torch.Tensor) -> float:
-    """Mean over the batch of KL(N(mu0, std0) || N(mu1, std1)), summed over the action dimensions."""
-    return float((torch.log(std1 / std0) + (std0**2 + (mu0 - mu1) ** 2) / (2 * std1**2) - 0.5).sum(-1).mean())
+    """Mean over the batch of KL(N(mu0, std0) || N(mu1, std1)), summed over the action dimensions.
+
+    In float64 and in the form log(s1/s0) + (s0^2 - s1^2 + (m0 - m1)^2) / (2 s1^2), which is exact for equal
+    stds: one optimiser step moves the mean by ~1e-5, whose KL (~1e-9) the textbook form's "+ s0^2/(2 s1^2) - 1/2"
+    loses to float32 rounding."""
+    mu0, std0, mu1, std1 = (t.double() for t in (mu0, std0, mu1, std1))
+    return float((torch.log(std1 / std0) + (std0**2 - std1**2 + (mu0 - mu1) ** 2) / (2 * std1**2)).sum(-1).mean())
 
 
 def kl_shares(checkpoint: str, num_envs: int = 64, steps: int = 48, seed: int = 1, max_level: int = 3) -> dict:

@@ -199,6 +199,7 @@ def test_kl_share_splits_the_adam_step_over_every_actor_parameter(run_dir):
     mu, std = torch.zeros(3, 29), torch.ones(3, 29)
     assert ks.gaussian_kl(mu, std, mu, std) == 0.0
     assert ks.gaussian_kl(mu, std, mu + 1.0, std) == pytest.approx(0.5 * 29)  # (mu0 - mu1)^2 / 2 per dimension
+    assert ks.gaussian_kl(mu, std, mu + 1e-5, std) == pytest.approx(0.5e-10 * 29, rel=1e-3)  # an optimiser step's size
     assert ks.gaussian_kl(mu, std, mu, 2 * std) == pytest.approx(29 * (torch.log(torch.tensor(2.0)).item() + 1 / 8 - 0.5))
     assert ks.group_of("net.decoder.experts.3.0.weight") == "net.decoder.experts"
     assert ks.group_of("net.proprio_encoder.0.bias") == "net.proprio_encoder"
@@ -208,7 +209,7 @@ def test_kl_share_splits_the_adam_step_over_every_actor_parameter(run_dir):
     buffers = ("obs_normalizer.", "net.point_features.point_offset", "net.point_features.point_scale")
     trained = sum(v.numel() for k, v in sd.items() if not k.startswith(buffers))
     assert sum(g["params"] for g in r["groups"].values()) == trained  # every trainable parameter in one group
-    assert r["total_kl"] > 0.0 and all(g["kl"] >= 0.0 for g in r["groups"].values())
+    assert r["total_kl"] > 0.0 and all(g["kl"] > 0.0 for g in r["groups"].values())  # every group's step moves it
     assert {"distribution", "net.proprio_encoder", "net.decoder.experts"} <= set(r["groups"])
     assert set(r["inputs"]) == {"proprio", "gait", "height_scan", "depth"} and all(v >= 0.0 for v in r["inputs"].values())
     assert r["inputs"]["proprio"] > 0.0  # two envs' proprio histories differ, and the action reads them
