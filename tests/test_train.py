@@ -247,3 +247,19 @@ def test_renormalise_points_keeps_the_policy_and_its_resume_sidecar(run_dir, tmp
         env.close()
     with pytest.raises(SystemExit, match="another file"):
         rp.main([src, src])
+
+
+def test_move_gaze_shifts_the_mean_gaze_and_nothing_else(run_dir, tmp_path):
+    mg = load_script("move_gaze")
+    src = os.path.join(run_dir, "model_0.pt")
+    before = float(mg.mean_gaze(src, num_envs=2, steps=3)[0])
+    out = str(tmp_path / "moved" / "model_0.pt")
+    mg.main([src, out, "--r_x", "0.7", "--num_envs", "2", "--steps", "3"])
+    after = float(mg.mean_gaze(out, num_envs=2, steps=3)[0])
+    assert abs(after - 0.7) < 0.05 and abs(before - 0.7) > 0.1  # the gaze moved there (the steps differ a little)
+    a, b = (torch.load(p, weights_only=True)["actor_state_dict"] for p in (src, out))
+    changed = [k for k in a if not torch.equal(a[k], b[k])]
+    assert len(changed) == 1 and changed[0].startswith("net.f_roi.") and changed[0].endswith(".bias")
+    assert torch.equal(a[changed[0]][1], b[changed[0]][1])  # r_y's entry untouched
+    with pytest.raises(SystemExit, match="r_x"):
+        mg.main([src, out, "--r_x", "1.5"])
