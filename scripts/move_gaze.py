@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import shutil
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -26,7 +25,7 @@ import torch  # noqa: E402
 
 from evaluate import load_policy  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
-from taga.runner import atomic_torch_save, resume_sidecar  # noqa: E402
+from taga.runner import save_derived_checkpoint  # noqa: E402
 
 
 def mean_gaze(checkpoint: str, num_envs: int = 32, steps: int = 25, seed: int = 0) -> torch.Tensor:
@@ -67,14 +66,9 @@ def main(argv=None) -> None:
     logit = lambda v: math.log(v / (1.0 - v))  # noqa: E731
     sd[last] = sd[last].clone()
     sd[last][0] += logit(a.r_x) - logit(r)
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    side = resume_sidecar(a.checkpoint)
-    if os.path.isfile(side):
-        shutil.copyfile(side, resume_sidecar(a.out))
-        if "resume_file" in ckpt:
-            ckpt["resume_file"] = {**ckpt["resume_file"], "name": os.path.basename(resume_sidecar(a.out))}
-    atomic_torch_save(ckpt, a.out)
-    print(f"wrote {a.out}: mean gaze r_x {r:.3f} -> {a.r_x} ({last} x entry {logit(a.r_x) - logit(r):+.3f})")
+    copied = save_derived_checkpoint(ckpt, a.checkpoint, a.out)
+    print(f"wrote {a.out}" + (" and its sidecar" if copied else "")
+          + f": mean gaze r_x {r:.3f} -> {a.r_x} ({last} x entry {logit(a.r_x) - logit(r):+.3f})")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -28,7 +27,7 @@ import torch  # noqa: E402
 
 from taga.modules import TagaConfig  # noqa: E402
 from taga.modules.layers import PointFeatures  # noqa: E402
-from taga.runner import atomic_torch_save, resume_sidecar  # noqa: E402
+from taga.runner import save_derived_checkpoint  # noqa: E402
 
 PREFIX = "net.point_features."
 
@@ -61,14 +60,8 @@ def main(argv=None) -> None:
     if "actor_state_dict" not in ckpt:
         raise SystemExit(f"{a.checkpoint} is no train.py checkpoint (no actor_state_dict)")
     ckpt["actor_state_dict"] = renormalise_state_dict(ckpt["actor_state_dict"], a.z_reference, a.z_scale)
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    side = resume_sidecar(a.checkpoint)
-    if os.path.isfile(side):
-        shutil.copyfile(side, resume_sidecar(a.out))
-        if "resume_file" in ckpt:  # the checkpoint names its sidecar (and the token they share)
-            ckpt["resume_file"] = {**ckpt["resume_file"], "name": os.path.basename(resume_sidecar(a.out))}
-    atomic_torch_save(ckpt, a.out)
-    print(f"wrote {a.out} (point z - {a.z_reference} over {a.z_scale})" + (" and its sidecar" if os.path.isfile(side) else ""))
+    copied = save_derived_checkpoint(ckpt, a.checkpoint, a.out)
+    print(f"wrote {a.out} (point z - {a.z_reference} over {a.z_scale})" + (" and its sidecar" if copied else ""))
 
 
 if __name__ == "__main__":

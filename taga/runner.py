@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import tempfile
 
 import numpy as np
@@ -84,6 +85,23 @@ def resume_sidecar(path: str) -> str:
     """The sidecar file (replay buffer, running episodes) of checkpoint ``path``."""
     folder, name = os.path.split(path)
     return os.path.join(folder, RESUME_PREFIX + name)
+
+
+def save_derived_checkpoint(ckpt: dict, source: str, out: str) -> bool:
+    """Write ``ckpt``, a checkpoint edited from the one at ``source``, to ``out`` (atomically), with a copy of
+    the source's resume sidecar if it has one (renamed for ``out``, same token): a resume from ``out`` then
+    continues the source run's episodes and replay buffer. Returns whether a sidecar was copied."""
+    if os.path.abspath(source) == os.path.abspath(out):
+        raise ValueError("write the edited checkpoint to another file than its source")
+    side = resume_sidecar(source)
+    copied = os.path.isfile(side)
+    if copied:
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        shutil.copyfile(side, resume_sidecar(out))
+        if "resume_file" in ckpt:  # the checkpoint names its sidecar
+            ckpt = {**ckpt, "resume_file": {**ckpt["resume_file"], "name": os.path.basename(resume_sidecar(out))}}
+    atomic_torch_save(ckpt, out)
+    return copied
 
 
 def rank_sidecar(path: str, rank: int) -> str:
