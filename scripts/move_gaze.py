@@ -5,9 +5,9 @@
 The gaze r = sigmoid(f_roi([e_d, e_p])) drifted behind the pelvis during training, over ground whose heights hardly
 vary, and the policy stopped reading the scan (docs/results.md, "TAGA over the terrains" 2k). This script puts the
 gaze's x back ahead of the robot without touching anything else: the mean r_x is measured on the checkpoint's
-task (clean conditions, ``--num_envs`` envs after ``--steps`` steps of the deterministic policy) and the x entry
-of f_roi's last bias is shifted by logit(r_x) - logit(mean r_x), which moves every sample's gaze logit by the same
-amount. The policy's action changes with it (``scripts/kl_share.py``'s third table says by how much). Every other
+task (clean conditions, ``--num_envs`` envs, the second half of ``--steps`` steps of the deterministic policy),
+and the x entry of f_roi's last bias is shifted by logit(r_x) - logit(mean r_x), which moves every sample's gaze
+logit by the same amount (so the mean r_x lands near, not exactly on, ``--r_x``). The policy's action changes with it (``scripts/kl_share.py``'s third table says by how much). Every other
 part of the checkpoint and its resume sidecar are copied, so ``train.py --resume --checkpoint <out>`` continues
 the run in the new folder. Written atomically.
 """
@@ -28,8 +28,9 @@ from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.runner import save_derived_checkpoint  # noqa: E402
 
 
-def mean_gaze(checkpoint: str, num_envs: int = 32, steps: int = 25, seed: int = 0) -> torch.Tensor:
-    """(2,) mean gaze r of the deterministic policy on the checkpoint's task after ``steps`` steps."""
+def mean_gaze(checkpoint: str, num_envs: int = 32, steps: int = 100, seed: int = 0) -> torch.Tensor:
+    """(2,) mean gaze r of the deterministic policy on the checkpoint's task over the second half of ``steps``
+    steps (the gaze of the first steps after a spawn, still standing, lies further ahead than the walking one)."""
     factory, policy = load_policy(checkpoint)
     env = G1TagaEnv(factory().env, num_envs=num_envs, seed=seed)
     try:
@@ -41,7 +42,7 @@ def mean_gaze(checkpoint: str, num_envs: int = 32, steps: int = 25, seed: int = 
                 rois.append(policy.last_aux["roi"].clone())  # the inference policy is the actor itself
     finally:
         env.close()
-    return torch.cat(rois).mean(0)
+    return torch.cat(rois[steps // 2:]).mean(0)
 
 
 def main(argv=None) -> None:
@@ -50,7 +51,7 @@ def main(argv=None) -> None:
     p.add_argument("out")
     p.add_argument("--r_x", type=float, required=True, help="the mean gaze r_x to move to, in (0, 1) (0.5: 0.3 m ahead)")
     p.add_argument("--num_envs", type=int, default=32)
-    p.add_argument("--steps", type=int, default=25)
+    p.add_argument("--steps", type=int, default=100)
     a = p.parse_args(argv)
     if not 0.0 < a.r_x < 1.0:
         raise SystemExit(f"--r_x must lie in (0, 1), got {a.r_x}")
