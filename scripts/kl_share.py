@@ -27,11 +27,11 @@ position, not the terrain. docs/results.md, "TAGA over the terrains" 2j.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the other scripts
 
 import torch  # noqa: E402
 
@@ -39,6 +39,7 @@ from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.evaluation import clean_conditions  # noqa: E402
 from taga.runner import TagaRunner  # noqa: E402
 from taga.tasks import task_for_checkpoint  # noqa: E402
+from gaze_analysis import roi_to_metric  # noqa: E402
 
 
 GAZE_TARGETS = (0.4, 0.52, 0.65)
@@ -136,10 +137,10 @@ def kl_shares(checkpoint: str, num_envs: int = 64, steps: int = 48, seed: int = 
         shuffled[key] = batch[key][perm]
         with torch.no_grad():
             inputs[key] = gaussian_kl(mu0, std0, actor(shuffled), std0)
-    return {"lr": lr, "total_kl": total, "groups": out, "inputs": inputs, "gaze": _moved_gaze(actor, batch, mu0, std0)}
+    return {"lr": lr, "total_kl": total, "groups": out, "inputs": inputs, "gaze": _moved_gaze(actor, batch, mu0, std0, env.scan_cfg)}
 
 
-def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor) -> list[dict]:
+def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor, scan_cfg) -> list[dict]:
     """The third table (module docstring); empty without a learned gaze."""
     if not actor.gaze_learnable:
         return []
@@ -147,7 +148,6 @@ def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor) -> list[dic
     depth = batch[actor.cfg.depth_group] if actor.cfg.uses_depth else None
     scan = batch[actor.cfg.scan_group]
     last = [m for m in net.f_roi.modules() if isinstance(m, torch.nn.Linear)][-1]
-    logit = lambda r: math.log(r / (1.0 - r))  # noqa: E731
     rows = []
     with torch.no_grad():
         proprio = actor._proprio_input(batch)
@@ -155,11 +155,9 @@ def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor) -> list[dic
         saved = last.bias.clone()
         for target in (None, *GAZE_TARGETS):
             if target is not None:
-                last.bias[0] = saved[0] + logit(target) - logit(float(roi0[:, 0].mean()))
+                last.bias[0] = saved[0] + torch.logit(torch.tensor(target)) - torch.logit(roi0[:, 0].mean())
             _, roi, points, _ = net.encode(proprio, depth, scan)
-            x = scan[0, 0, :, 0]  # scan axis 1 runs along x: the centres of its cells
-            cell = roi[:, 0] * x.numel() - 0.5
-            rows.append({"target": target, "roi_x_m": float(torch.lerp(x[0], x[-1], cell / (x.numel() - 1)).mean()),
+            rows.append({"target": target, "roi_x_m": float(roi_to_metric(roi.numpy(), scan_cfg)[:, 0].mean()),
                          "action_kl": gaussian_kl(mu0, std0, actor(batch), std0),
                          "crop_z_std": float(points[:, 2].std(0).mean())})
             last.bias.copy_(saved)

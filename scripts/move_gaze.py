@@ -7,15 +7,15 @@ vary, and the policy stopped reading the scan (docs/results.md, "TAGA over the t
 gaze's x back ahead of the robot without touching anything else: the mean r_x is measured on the checkpoint's
 task (clean conditions, ``--num_envs`` envs, the second half of ``--steps`` steps of the deterministic policy),
 and the x entry of f_roi's last bias is shifted by logit(r_x) - logit(mean r_x), which moves every sample's gaze
-logit by the same amount (so the mean r_x lands near, not exactly on, ``--r_x``). The policy's action changes with it (``scripts/kl_share.py``'s third table says by how much). Every other
-part of the checkpoint and its resume sidecar are copied, so ``train.py --resume --checkpoint <out>`` continues
-the run in the new folder. Written atomically.
+logit by the same amount (so the mean r_x lands near, not exactly on, ``--r_x``). The policy's action changes
+with it (``scripts/kl_share.py``'s third table says by how much). Every other part of the checkpoint and its
+resume sidecar are copied, so ``train.py --resume --checkpoint <out>`` continues the run in the new folder.
+Written atomically.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
@@ -64,12 +64,12 @@ def main(argv=None) -> None:
         raise SystemExit(f"{a.checkpoint} has no learned gaze (f_roi): TAGA-FullScan or -InactiveGaze?")
     last = max(keys, key=lambda k: int(k.split(".")[2]))  # f_roi's last Linear
     r = float(mean_gaze(a.checkpoint, a.num_envs, a.steps)[0])
-    logit = lambda v: math.log(v / (1.0 - v))  # noqa: E731
+    shift = float(torch.logit(torch.tensor(a.r_x)) - torch.logit(torch.tensor(r)))
     sd[last] = sd[last].clone()
-    sd[last][0] += logit(a.r_x) - logit(r)
+    sd[last][0] += shift
     copied = save_derived_checkpoint(ckpt, a.checkpoint, a.out)
     print(f"wrote {a.out}" + (" and its sidecar" if copied else "")
-          + f": mean gaze r_x {r:.3f} -> {a.r_x} ({last} x entry {logit(a.r_x) - logit(r):+.3f})")
+          + f": mean gaze r_x {r:.3f} -> {a.r_x} ({last} x entry {shift:+.3f})")
 
 
 if __name__ == "__main__":
