@@ -474,6 +474,40 @@ def test_point_features_normalise_z_and_renormalise_without_changing_the_feature
         norm.renormalise(0.0, 0.0)
 
 
+def test_relative_point_xy_take_the_gaze_position_out_of_the_features():
+    from taga.modules.layers import PointFeatures, ScanCrop
+
+    torch.manual_seed(0)
+    m, k, cell = 21, 11, 0.1
+    # a regular pelvis-frame grid (x along axis 1, y along axis 2) over flat ground with one 0.2 m step
+    i, j = torch.meshgrid(torch.arange(m, dtype=torch.float32), torch.arange(m, dtype=torch.float32), indexing="ij")
+    z = torch.full((m, m), -0.78)
+    scan = torch.stack([(i - 10) * cell, (j - 10) * cell, z])[None].repeat(2, 1, 1, 1)
+    crop = ScanCrop(m, k)
+    rel = PointFeatures((8, 8), 16, "elu", -0.78, 0.1, xy_relative=True)
+    ab = copy.deepcopy(rel)
+    ab.set_xy_relative(False)
+    assert rel.xy_relative and not ab.xy_relative
+    # two interior gazes 3 and 2 cells apart, on flat ground: the same terrain around the gaze
+    roi = torch.tensor([[(7 + 0.5) / m, (10 + 0.5) / m], [(10 + 0.5) / m, (8 + 0.5) / m]])
+    pts = crop(scan, roi)
+    f_rel, f_ab = rel(pts), ab(pts)
+    torch.testing.assert_close(f_rel[0], f_rel[1], atol=1e-6, rtol=0)  # relative: the gaze's place is gone
+    assert (f_ab[0] - f_ab[1]).abs().max() > 1e-2  # absolute: the features say where the gaze is
+    # relative x, y is the same as absolute x, y of the patch moved to its centre
+    centred = pts.clone()
+    centred[:, :2] -= pts[:, :2, k // 2:k // 2 + 1, k // 2:k // 2 + 1]
+    torch.testing.assert_close(ab(centred), f_rel, atol=1e-6, rtol=0)
+    # heights still count: a step in front of the first gaze changes its features
+    stepped = scan.clone()
+    stepped[:, 2, 9:] += 0.2
+    assert (rel(crop(stepped, roi))[0] - f_rel[0]).abs().max() > 1e-2
+    # the z renormalisation stays function-preserving with relative x, y
+    moved = copy.deepcopy(rel)
+    moved.renormalise(-0.5, 0.3)
+    torch.testing.assert_close(moved(pts), f_rel, atol=1e-5, rtol=1e-5)
+
+
 def test_actor_point_normalisation_comes_from_the_config_and_old_state_dicts_load_raw():
     obs = make_obs(5)
     actor = make_actor("taga", obs)
@@ -481,6 +515,7 @@ def test_actor_point_normalisation_comes_from_the_config_and_old_state_dicts_loa
     cfg = TagaConfig()
     assert pf.point_offset.tolist() == pytest.approx([0.0, 0.0, cfg.point_z_reference])
     assert pf.point_scale.tolist() == pytest.approx([1.0, 1.0, cfg.point_z_scale])
+    assert pf.xy_relative == cfg.point_xy_relative
     sd = actor.state_dict()
     assert "net.point_features.point_offset" in sd and "net.point_features.point_scale" in sd
     # a checkpoint from before the normalisation: no buffers; it loads strictly, with the identity (raw points)
@@ -489,6 +524,7 @@ def test_actor_point_normalisation_comes_from_the_config_and_old_state_dicts_loa
     raw.load_state_dict(old)
     assert raw.net.point_features.point_offset.tolist() == [0.0, 0.0, 0.0]
     assert raw.net.point_features.point_scale.tolist() == [1.0, 1.0, 1.0]
+    assert not raw.net.point_features.xy_relative  # and absolute x, y, as it was trained
     moved = copy.deepcopy(raw)
     moved.net.point_features.renormalise(cfg.point_z_reference, cfg.point_z_scale)
     torch.testing.assert_close(moved(obs), raw(obs), atol=1e-5, rtol=1e-5)

@@ -247,6 +247,16 @@ def test_renormalise_points_keeps_the_policy_and_its_resume_sidecar(run_dir, tmp
         env.close()
     with pytest.raises(SystemExit, match="another file"):
         rp.main([src, src])
+    # --xy switches the crop's x, y (and only that buffer moves): this one changes the policy
+    flipped = str(tmp_path / "flip" / "model_0.pt")
+    was = bool(src_ckpt["actor_state_dict"]["net.point_features.point_centre_mask"][0] > 0.5)
+    rp.main([src, flipped, "--xy", "absolute" if was else "relative"])
+    fsd = torch.load(flipped, weights_only=True)["actor_state_dict"]
+    assert fsd["net.point_features.point_centre_mask"].tolist() == ([0.0, 0.0, 0.0] if was else [1.0, 1.0, 0.0])
+    ssd = src_ckpt["actor_state_dict"]
+    for n in ssd:  # the same z normalisation again: equal up to the float32 round trip of the stored scale
+        if n != "net.point_features.point_centre_mask":
+            torch.testing.assert_close(fsd[n], ssd[n], atol=1e-6, rtol=1e-6)
 
 
 def test_move_gaze_shifts_the_mean_gaze_and_nothing_else(run_dir, tmp_path):

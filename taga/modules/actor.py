@@ -80,7 +80,7 @@ class TagaNet(nn.Module):
         self.crop: Optional[ScanCrop] = None if self.full_scan else ScanCrop(cfg.scan_size, cfg.crop_size)
 
         self.point_features = PointFeatures(cfg.patch_channels, cfg.coord_hidden_dim, act,
-                                            cfg.point_z_reference, cfg.point_z_scale)
+                                            cfg.point_z_reference, cfg.point_z_scale, cfg.point_xy_relative)
         self.f_proj = nn.Sequential(*_mlp_layers(ctx_dim, [cfg.proj_hidden_dim, d], act, last_activation=False))
         self.attention = PointCrossAttention(self.point_features.out_dim, d, cfg.num_heads)
         self.decoder = MoEDecoder(2 * d, output_dim, cfg.num_experts, cfg.gate_embed_dim, cfg.expert_hidden_dims, act)

@@ -94,6 +94,14 @@ class TagaConfig:
     (docs/results.md, "TAGA over the terrains" 2k). Checkpoints without the normalisation load with 0 and 1
     (``PointFeatures``)."""
 
+    point_xy_relative: bool = True
+    """Give the point features each cropped point's x, y relative to the crop's centre sample (the gaze centre),
+    not in the pelvis frame. Ours: with pelvis-frame x, y the crop's coordinates told the decoder where the gaze
+    was, a copy of the proprio state through f_roi, and the trained action followed the gaze's position while
+    ignoring the heights (docs/results.md, "TAGA over the terrains" 2k, 2l). Relative, e_pg can only carry what the
+    terrain is around the gaze, and f_roi's gradient comes only from what it sees (and L_roi). The decoder still
+    knows where the gaze is: r is a function of [e_d, e_p]. Checkpoints without it load absolute."""
+
     proj_hidden_dim: int = 128
     """Hidden width of the query head f_proj ([e_p, e_d] -> hidden -> embed_dim)."""
 

@@ -131,16 +131,25 @@ class PointFeatures(nn.Module):
     an MLP embeds each point's (x, y, z) coordinates; h is their concatenation, C = patch_channels[1] +
     coord_hidden_dim. The pointwise embeddings E^m = W_e h + b_e (B, N, D) are formed by
     :class:`PointCrossAttention`.
+
+    Input scaling: each point enters as ((x, y, (z - z_reference) / z_scale)); with ``xy_relative`` its x, y are
+    taken relative to the patch's centre sample (the gaze centre for a crop), so the features say what the terrain
+    is around the gaze and not where the gaze is. Both are buffers, so a checkpoint carries its own; checkpoints
+    from before either option load with the identity (raw z, absolute x, y).
     """
 
+    __jit_unused_properties__ = ["xy_relative"]
+
     def __init__(self, patch_channels: tuple[int, int], coord_hidden_dim: int, activation: str,
-                 z_reference: float = 0.0, z_scale: float = 1.0):
+                 z_reference: float = 0.0, z_scale: float = 1.0, xy_relative: bool = False):
         super().__init__()
         if z_scale <= 0.0:
             raise ValueError(f"z_scale must be positive, got {z_scale}")
-        # the points enter as ((x, y, (z - z_reference) / z_scale)); buffers, so a checkpoint carries its own
         self.register_buffer("point_offset", torch.tensor([0.0, 0.0, float(z_reference)]))
         self.register_buffer("point_scale", torch.tensor([1.0, 1.0, float(z_scale)]))
+        # 1 on the channels taken relative to the patch's centre sample (x and y), 0 elsewhere
+        rel = 1.0 if xy_relative else 0.0
+        self.register_buffer("point_centre_mask", torch.tensor([rel, rel, 0.0]))
         c1, c2 = (int(v) for v in patch_channels)
         self.cnn = nn.Sequential(
             nn.Conv2d(3, c1, kernel_size=3, padding=1, padding_mode="replicate"),
@@ -158,7 +167,8 @@ class PointFeatures(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # a checkpoint from before the normalisation was trained on raw points: it loads with the identity
-        for name, identity in (("point_offset", torch.zeros(3)), ("point_scale", torch.ones(3))):
+        for name, identity in (("point_offset", torch.zeros(3)), ("point_scale", torch.ones(3)),
+                               ("point_centre_mask", torch.zeros(3))):
             state_dict.setdefault(prefix + name, identity.to(getattr(self, name)))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
@@ -180,8 +190,22 @@ class PointFeatures(nn.Module):
             self.point_offset[2] = z_reference
             self.point_scale[2] = z_scale
 
+    @property
+    def xy_relative(self) -> bool:
+        """Whether x, y enter relative to the patch's centre sample."""
+        return bool(self.point_centre_mask[0].item() > 0.5)
+
+    def set_xy_relative(self, relative: bool) -> None:
+        """Switch x, y between absolute and centre-relative. Unlike :meth:`renormalise` this changes what the
+        features are (the gaze's position leaves them); weights are kept as they are."""
+        v = 1.0 if relative else 0.0
+        with torch.no_grad():
+            self.point_centre_mask.copy_(torch.tensor([v, v, 0.0]))
+
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        points = (points - self.point_offset[:, None, None]) / self.point_scale[:, None, None]
+        ci, cj = points.shape[2] // 2, points.shape[3] // 2
+        centre = points[:, :, ci:ci + 1, cj:cj + 1] * self.point_centre_mask[:, None, None]
+        points = (points - centre - self.point_offset[:, None, None]) / self.point_scale[:, None, None]
         feat = self.cnn(points).flatten(2).transpose(1, 2)  # (B, N, c2)
         coords = self.coord_mlp(points.flatten(2).transpose(1, 2))  # (B, N, coord_hidden)
         return torch.cat([feat, coords], dim=-1)
