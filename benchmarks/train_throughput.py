@@ -13,9 +13,15 @@ log-prob, entropy, L_roi), critic forward + backward, the CMoE loss (terrain enc
 backward, the AMP discriminator loss (replay + reference sampling, gradient penalty) forward + backward, and
 the optimiser steps. Their sum is set against the measured update time per mini-batch.
 
+``--checkpoint PATH`` (a g1_taga checkpoint) measures g1_taga's loop twice in the same process: with a fresh
+network, then with the checkpoint's weights, optimiser state, env episodes and replay buffer, so the cost of a
+trained network (which can differ from a fresh one: docs/results.md, subnormal floats) is set against the fresh
+one's; the per-part costs and the ratio are then the trained network's.
+
 The last line is ``ratio <g1_taga training samples/s / physics-only env-steps/s>``.
 
     python benchmarks/train_throughput.py [--iterations 3] [--repeats 5] [--num_envs N] [--set SECTION.PATH=VALUE]
+        [--checkpoint logs/g1_taga/<run>/model_N.pt]
 """
 
 from __future__ import annotations
@@ -71,9 +77,12 @@ def build_runner(task_name: str, num_envs: int | None, settings: list[str]):
     return task, env, runner
 
 
-def measure_loop(task_name: str, num_envs: int | None, iterations: int, settings: list[str]) -> dict:
-    task, env, runner = build_runner(task_name, num_envs, settings)
-    runner.learn(num_learning_iterations=1, init_at_random_ep_len=True)  # warm-up
+def measure_loop(task_name: str, num_envs: int | None, iterations: int, settings: list[str],
+                 checkpoint: str | None = None, built: tuple | None = None) -> dict:
+    task, env, runner = built or build_runner(task_name, num_envs, settings)
+    if checkpoint is not None:
+        runner.load(checkpoint)
+    runner.learn(num_learning_iterations=1, init_at_random_ep_len=checkpoint is None)  # warm-up
     steps = task.train["num_steps_per_env"]
     samples = env.num_envs * steps * iterations
     with StateRecorder(env) as rec, UpdateTimer(runner.alg) as upd:
@@ -179,15 +188,22 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--num_envs", type=int, default=None, help="default: each task's CPU default")
     p.add_argument("--set", dest="settings", action="append", default=[], help="g1_taga override (taga.tasks.apply_setting)")
+    p.add_argument("--checkpoint", default=None, help="g1_taga: also measure with this checkpoint's trained state")
     args = p.parse_args()
     print(f"cores: {os.cpu_count()}, torch threads: {torch.get_num_threads()}, iterations: {args.iterations}")
 
     lines = {}
-    for name in ("g1_mlp", "g1_taga"):
-        r = measure_loop(name, args.num_envs, args.iterations, args.settings if name == "g1_taga" else [])
+    runs = [("g1_mlp", None), ("g1_taga", None)] + ([("g1_taga", args.checkpoint)] if args.checkpoint else [])
+    for name, ckpt in runs:
+        built = None
+        if ckpt is not None:  # the same process, env count and network shape as the fresh g1_taga run
+            prev = lines[name]
+            built = (prev["task"], prev["env"], prev["runner"])
+        r = measure_loop(name, args.num_envs, args.iterations, args.settings if name == "g1_taga" else [], ckpt, built)
         lines[name] = r
         alg = r["runner"].alg
-        print(f"{name:8s} {r['num_envs']:4d} envs: training {r['samples_per_s']:7.0f} samples/s   physics-only "
+        label = name if ckpt is None else f"{name} (checkpoint {os.path.basename(ckpt)})"
+        print(f"{label:8s} {r['num_envs']:4d} envs: training {r['samples_per_s']:7.0f} samples/s   physics-only "
               f"{r['physics']:7.0f} env-steps/s   training/physics {r['samples_per_s'] / r['physics']:.3f}   "
               f"collection {r['collect_s']:.2f} s + update {r['update_s']:.2f} s per iteration "
               f"(update share {r['update_share']:.2f}; {alg.num_learning_epochs} epochs x {alg.num_mini_batches} mini-batches)")

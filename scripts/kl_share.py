@@ -17,7 +17,10 @@ with one observation group shuffled across them (each sample gets another sample
 proprio history or clock). The envs start spread over curriculum levels 0..``--max_level`` so the terrain varies
 across the batch.
 
-Third table (a learned gaze only): the gaze moved. f_roi's last bias is shifted so the batch's mean r_x becomes
+Third table, what the value depends on: the critic's value with one of its observation groups shuffled, the
+mean absolute change in units of the value's spread across the batch.
+
+Fourth table (a learned gaze only): the gaze moved. f_roi's last bias is shifted so the batch's mean r_x becomes
 each of ``GAZE_TARGETS``; printed: the ROI centre's x in the robot frame, the action KL against the policy as
 trained, and how much the crop's heights vary across the batch there (the mean over crop points of their z's
 standard deviation). A policy whose action follows where it looks but not what it sees there uses the ROI's
@@ -137,7 +140,28 @@ def kl_shares(checkpoint: str, num_envs: int = 64, steps: int = 48, seed: int = 
         shuffled[key] = batch[key][perm]
         with torch.no_grad():
             inputs[key] = gaussian_kl(mu0, std0, actor(shuffled), std0)
-    return {"lr": lr, "total_kl": total, "groups": out, "inputs": inputs, "gaze": _moved_gaze(actor, batch, mu0, std0, env.scan_cfg)}
+    return {"lr": lr, "total_kl": total, "groups": out, "inputs": inputs, "critic": _critic_inputs(alg.critic, batch, perm),
+            "gaze": _moved_gaze(actor, batch, mu0, std0, env.scan_cfg)}
+
+
+def _critic_inputs(critic, batch, perm: torch.Tensor) -> dict[str, float]:
+    """What the value depends on: per critic observation group, the mean |V(shuffled) - V| over the batch in units
+    of the value's standard deviation across it. A critic that ignores the scan gives the actor advantages that
+    say nothing about the terrain ahead."""
+    with torch.no_grad():
+        v0 = critic(batch).squeeze(-1)
+        scale = float(v0.std()) or 1.0
+        out = {}
+        keys = list(critic.obs_groups)  # the 1D groups; TagaCritic's images come by role
+        if hasattr(critic, "ccfg"):
+            keys.append(critic.ccfg.scan_group)
+            if critic.depth_encoder is not None:
+                keys.append(critic.ccfg.depth_group)
+        for key in keys:
+            shuffled = batch.clone()
+            shuffled[key] = batch[key][perm]
+            out[key] = float((critic(shuffled).squeeze(-1) - v0).abs().mean()) / scale
+    return out
 
 
 def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor, scan_cfg) -> list[dict]:
@@ -180,6 +204,9 @@ def main(argv=None) -> None:
     print("\nobservation group shuffled across the batch | KL of the action distribution")
     for key, kl in sorted(r["inputs"].items(), key=lambda kv: -kv[1]):
         print(f"{key} | {kl:.3g}")
+    print("\ncritic: observation group shuffled | mean |change of the value| / its std across the batch")
+    for key, dv in sorted(r["critic"].items(), key=lambda kv: -kv[1]):
+        print(f"{key} | {dv:.3g}")
     if r["gaze"]:
         print("\ngaze | ROI centre x [m] | action KL | crop z std across the batch [m]")
         for g in r["gaze"]:

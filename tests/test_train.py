@@ -206,13 +206,16 @@ def test_kl_share_splits_the_adam_step_over_every_actor_parameter(run_dir):
     assert ks.group_of("distribution.std_param") == "distribution"
     r = ks.kl_shares(os.path.join(run_dir, "model_0.pt"), num_envs=2, steps=4)
     sd = torch.load(os.path.join(run_dir, "model_0.pt"), weights_only=True)["actor_state_dict"]
-    buffers = ("obs_normalizer.", "net.point_features.point_offset", "net.point_features.point_scale")
+    buffers = ("obs_normalizer.", "net.point_features.point_offset", "net.point_features.point_scale",
+               "net.point_features.point_centre_mask")
     trained = sum(v.numel() for k, v in sd.items() if not k.startswith(buffers))
     assert sum(g["params"] for g in r["groups"].values()) == trained  # every trainable parameter in one group
     assert r["total_kl"] > 0.0 and all(g["kl"] > 0.0 for g in r["groups"].values())  # every group's step moves it
     assert {"distribution", "net.proprio_encoder", "net.decoder.experts"} <= set(r["groups"])
     assert set(r["inputs"]) == {"proprio", "gait", "height_scan", "depth"} and all(v >= 0.0 for v in r["inputs"].values())
     assert r["inputs"]["proprio"] > 0.0  # two envs' proprio histories differ, and the action reads them
+    assert set(r["critic"]) == {"privileged", "proprio", "gait", "height_scan"}  # the value's inputs, the scan by role
+    assert r["critic"]["privileged"] > 0.0 and all(v >= 0.0 for v in r["critic"].values())
     assert [g["target"] for g in r["gaze"]] == [None, *ks.GAZE_TARGETS]
     assert r["gaze"][0]["action_kl"] == 0.0  # the gaze as trained: the policy itself
     xs = [g["roi_x_m"] for g in r["gaze"][1:]]
@@ -273,3 +276,26 @@ def test_move_gaze_shifts_the_mean_gaze_and_nothing_else(run_dir, tmp_path):
     assert torch.equal(a[changed[0]][1], b[changed[0]][1])  # r_y's entry untouched
     with pytest.raises(SystemExit, match="r_x"):
         mg.main([src, out, "--r_x", "1.5"])
+
+
+def test_set_action_std_changes_the_noise_and_nothing_else(run_dir, tmp_path):
+    from evaluate import load_policy
+    from taga.runner import resume_sidecar
+
+    sa = load_script("set_action_std")
+    src = os.path.join(run_dir, "model_0.pt")
+    out = str(tmp_path / "std" / "model_0.pt")
+    sa.main([src, out, "--std", "0.3"])
+    a, b = (torch.load(p, weights_only=True) for p in (src, out))
+    sd_a, sd_b = a["actor_state_dict"], b["actor_state_dict"]
+    assert [k for k in sd_a if not torch.equal(sd_a[k], sd_b[k])] == ["distribution.std_param"]
+    assert sd_b["distribution.std_param"].tolist() == pytest.approx([0.3] * 29)
+    assert not torch.allclose(sd_a["distribution.std_param"], sd_b["distribution.std_param"])
+    if "resume_file" in a:
+        assert os.path.isfile(resume_sidecar(out))
+    assert a["iter"] == b["iter"]
+    assert all(torch.equal(v, b["critic_state_dict"][k]) for k, v in a["critic_state_dict"].items())
+    with pytest.raises(ValueError, match="positive"):
+        sa.set_std(sd_a, 0.0)
+    with pytest.raises(SystemExit, match="another file"):
+        sa.main([src, src, "--std", "0.3"])
