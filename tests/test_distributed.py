@@ -252,6 +252,12 @@ mean of the ranks' means, the Sinkhorn column logsumexp over all rows vs over th
 differ in the last bits: measured, losses agree to ~1e-7 relative, normalisers to ~1e-6, Adam moments to ~1e-5
 of their largest entry, and all but a few parameter entries to <= 1e-6."""
 NOISE_SHARE = 1e-3
+NOISE_ENTRIES = 2
+"""A parameter tensor may have up to max(NOISE_SHARE of its entries, NOISE_ENTRIES) entries beyond (b)'s tolerance,
+each within the largest move the update's Adam steps can make (``step_bound``). The entries allowed for small
+tensors are for those whose gradient is itself rounding noise: with the point features' x, y relative to the
+crop's centre, f_roi's last bias gets no gradient over flat ground but the two summation orders' last bits, and
+Adam turns any such gradient into a step of order lr (measured: its 2 entries differ by 2e-6)."""
 """Parameters: the share of a tensor's entries allowed beyond ATOL + RTOL |b| (measured: at most 8 of 123 904).
 Adam's step is lr m / (sqrt(v) + eps), about lr sign(g) for the first steps: an entry whose gradient is at the
 rounding-noise level of the sum it comes from can step differently in the two runs; such entries stay within
@@ -274,8 +280,8 @@ def close(a, b, path: str, tol: dict, param: bool = False) -> list[str]:
         else:
             over = diff > ATOL + RTOL * b.abs()
         if param and "normalizer" not in path:
-            share = float(over.float().mean())
-            if share > NOISE_SHARE or float(diff.max()) > tol["step_bound"]:
+            allowed = max(NOISE_SHARE * over.numel(), NOISE_ENTRIES)
+            if int(over.sum()) > allowed or float(diff.max()) > tol["step_bound"]:
                 bad.append(f"{path}: {int(over.sum())} of {over.numel()} entries differ, by up to {float(diff.max()):.3g}")
         elif bool(over.any()):
             bad.append(f"{path}: max |diff| {float(diff.max()):.3g}")
