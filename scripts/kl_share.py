@@ -165,7 +165,7 @@ def _critic_inputs(critic, batch, perm: torch.Tensor) -> dict[str, float]:
 
 
 def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor, scan_cfg) -> list[dict]:
-    """The third table (module docstring); empty without a learned gaze."""
+    """The fourth table (module docstring); empty without a learned gaze."""
     if not actor.gaze_learnable:
         return []
     net = actor.net

@@ -25,7 +25,7 @@ import torch  # noqa: E402
 
 from evaluate import load_policy  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
-from taga.runner import save_derived_checkpoint  # noqa: E402
+from taga.runner import load_checkpoint_to_derive, save_derived_checkpoint  # noqa: E402
 
 
 def mean_gaze(checkpoint: str, num_envs: int = 32, steps: int = 100, seed: int = 0) -> torch.Tensor:
@@ -55,10 +55,11 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     if not 0.0 < a.r_x < 1.0:
         raise SystemExit(f"--r_x must lie in (0, 1), got {a.r_x}")
-    if os.path.abspath(a.checkpoint) == os.path.abspath(a.out):
-        raise SystemExit("write the moved checkpoint to another file")
-    ckpt = torch.load(a.checkpoint, weights_only=True, map_location="cpu")
-    sd = ckpt.get("actor_state_dict", {})
+    try:
+        ckpt = load_checkpoint_to_derive(a.checkpoint, a.out)
+    except ValueError as err:
+        raise SystemExit(str(err)) from err
+    sd = ckpt["actor_state_dict"]
     keys = sorted(k for k in sd if k.startswith("net.f_roi.") and k.endswith(".bias"))
     if not keys:
         raise SystemExit(f"{a.checkpoint} has no learned gaze (f_roi): TAGA-FullScan or -InactiveGaze?")

@@ -28,11 +28,9 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import torch  # noqa: E402
-
 from taga.modules import TagaConfig  # noqa: E402
 from taga.modules.layers import PointFeatures  # noqa: E402
-from taga.runner import save_derived_checkpoint  # noqa: E402
+from taga.runner import load_checkpoint_to_derive, save_derived_checkpoint  # noqa: E402
 
 PREFIX = "net.point_features."
 
@@ -66,11 +64,10 @@ def main(argv=None) -> None:
     p.add_argument("--xy", choices=("keep", "relative", "absolute"), default="keep",
                    help="x, y relative to the crop's centre or absolute (changes the policy); keep: as it is")
     a = p.parse_args(argv)
-    if os.path.abspath(a.checkpoint) == os.path.abspath(a.out):
-        raise SystemExit("write the renormalised checkpoint to another file")
-    ckpt = torch.load(a.checkpoint, weights_only=True, map_location="cpu")
-    if "actor_state_dict" not in ckpt:
-        raise SystemExit(f"{a.checkpoint} is no train.py checkpoint (no actor_state_dict)")
+    try:
+        ckpt = load_checkpoint_to_derive(a.checkpoint, a.out)
+    except ValueError as err:
+        raise SystemExit(str(err)) from err
     ckpt["actor_state_dict"] = renormalise_state_dict(ckpt["actor_state_dict"], a.z_reference, a.z_scale, a.xy)
     copied = save_derived_checkpoint(ckpt, a.checkpoint, a.out)
     xy = "" if a.xy == "keep" else f", x, y {a.xy}"

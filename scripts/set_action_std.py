@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import torch  # noqa: E402
 
-from taga.runner import save_derived_checkpoint  # noqa: E402
+from taga.runner import load_checkpoint_to_derive, save_derived_checkpoint  # noqa: E402
 
 
 def set_std(actor_sd: dict, std: float) -> tuple[dict, float]:
@@ -47,11 +47,10 @@ def main(argv=None) -> None:
     p.add_argument("out")
     p.add_argument("--std", type=float, required=True, help="the new action std, every dimension")
     a = p.parse_args(argv)
-    if os.path.abspath(a.checkpoint) == os.path.abspath(a.out):
-        raise SystemExit("write the edited checkpoint to another file")
-    ckpt = torch.load(a.checkpoint, weights_only=True, map_location="cpu")
-    if "actor_state_dict" not in ckpt:
-        raise SystemExit(f"{a.checkpoint} is no train.py checkpoint (no actor_state_dict)")
+    try:
+        ckpt = load_checkpoint_to_derive(a.checkpoint, a.out)
+    except ValueError as err:
+        raise SystemExit(str(err)) from err
     ckpt["actor_state_dict"], old = set_std(ckpt["actor_state_dict"], a.std)
     copied = save_derived_checkpoint(ckpt, a.checkpoint, a.out)
     print(f"wrote {a.out} (action std {old:.3f} -> {a.std:.3f})" + (" and its sidecar" if copied else ""))

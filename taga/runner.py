@@ -87,6 +87,18 @@ def resume_sidecar(path: str) -> str:
     return os.path.join(folder, RESUME_PREFIX + name)
 
 
+def load_checkpoint_to_derive(source: str, out: str) -> dict:
+    """The train.py checkpoint at ``source``, loaded (weights only, on the CPU) to be edited and written to
+    ``out`` with :func:`save_derived_checkpoint`. Raises ValueError if ``out`` is ``source`` or ``source`` holds
+    no actor."""
+    if os.path.abspath(source) == os.path.abspath(out):
+        raise ValueError("write the edited checkpoint to another file than its source")
+    ckpt = torch.load(source, weights_only=True, map_location="cpu")
+    if "actor_state_dict" not in ckpt:
+        raise ValueError(f"{source} is no train.py checkpoint (no actor_state_dict)")
+    return ckpt
+
+
 def save_derived_checkpoint(ckpt: dict, source: str, out: str) -> bool:
     """Write ``ckpt``, a checkpoint edited from the one at ``source``, to ``out`` (atomically), with a copy of
     the source's resume sidecar if it has one (renamed for ``out``, same token): a resume from ``out`` then
