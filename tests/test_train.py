@@ -299,3 +299,45 @@ def test_set_action_std_changes_the_noise_and_nothing_else(run_dir, tmp_path):
         sa.set_std(sd_a, 0.0)
     with pytest.raises(SystemExit, match="another file"):
         sa.main([src, src, "--std", "0.3"])
+
+
+def test_distill_teacher_fits_the_student_to_the_teacher_and_keeps_the_rest(run_dir, tmp_path):
+    from _compare import same
+
+    dt = load_script("distill_teacher")
+    src = os.path.join(run_dir, "model_0.pt")
+    out = str(tmp_path / "distilled" / "model_0.pt")
+    teacher = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "g1_mlp_stage2.pt")
+    rows = dt.distill(src, teacher, out, iterations=2, num_envs=2, settings=("env.terrain.kind='flat'",), buffer=2,
+                      epochs=30, mini_batch=48, lr=1e-3, beta_iterations=1, log=lambda *_: None)
+    assert [r["beta"] for r in rows] == [1.0, 0.0]
+    # the student's error against the teacher's labels falls when fitted on them (the first rollout is the
+    # teacher's own walk); that it carries over to new states is the real run's figure (docs/results.md 2m)
+    assert all(r["mse_after_fit"] < 0.2 * r["mse_on_new_states"] for r in rows)
+    a, b = (torch.load(p, weights_only=True) for p in (src, out))
+    assert a["iter"] == b["iter"] and a["iterations_done"] == b["iterations_done"]
+    for key in ("actor_state_dict", "critic_state_dict"):
+        assert any(not torch.equal(v, b[key][k]) for k, v in a[key].items() if v.is_floating_point())
+    for key in ("discriminator_state_dict", "disc_optimizer_state_dict", "cmoe_state_dict", "optimizer_state_dict"):
+        same(a[key], b[key], key)
+    # the actor's observation normaliser is the PPO run's, not refitted on the DAgger data
+    norm = [k for k in a["actor_state_dict"] if "normalizer" in k]
+    assert norm and all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in norm)
+    assert b["infos"]["meta"]["distilled_from"] == {"teacher": "g1_mlp_stage2.pt", "iterations": 2}
+    with pytest.raises(SystemExit, match="another file"):
+        dt.distill(src, teacher, src, iterations=1)
+
+
+def test_distill_teacher_refuses_a_teacher_whose_actions_mean_something_else():
+    from tensordict import TensorDict
+
+    from taga.tasks import get_task
+
+    dt = load_script("distill_teacher")
+    student = get_task("g1_taga").env
+    obs = TensorDict({"proprio": torch.zeros(1, 3), "gait": torch.zeros(1, 4)}, batch_size=[1])
+    dt.check_compatible(get_task("g1_mlp").env, student, ["proprio", "gait"], obs)  # the recipe's: same actions
+    with pytest.raises(ValueError, match="action_scale_by_effort"):
+        dt.check_compatible(get_task("g1_mlp", paper=True).env, student, ["proprio"], obs)
+    with pytest.raises(ValueError, match="'depth'"):
+        dt.check_compatible(get_task("g1_mlp").env, student, ["proprio", "depth"], obs)
