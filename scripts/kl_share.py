@@ -6,7 +6,8 @@ The adaptive learning rate holds each update's KL near its target, so a policy t
 KL is spent by a few parameters (an input layer fed by large inputs, the action std) while the rest barely move.
 This script restores the checkpoint's actor and Adam state, collects observations with the stochastic policy on
 the checkpoint's task (clean conditions, ``--num_envs`` envs, every second of ``--steps`` steps), and applies the
-Adam step the stored moments give at the stored learning rate (-lr m_hat / (sqrt(v_hat) + eps)) to one parameter
+Adam step the stored moments give at the stored learning rate (-lr m_hat / (sqrt(v_hat) + eps); lr times the
+run's ``alg.perception_lr_scale`` for the perception path, read from the settings the checkpoint records) to one parameter
 group at a time, and to all of them together. Printed per group: its parameter count, the mean KL(pi_old ||
 pi_new) of the Gaussian policy over the observations, and its share of the whole step's KL (the shares need not
 sum to 1: the groups' effects interact). Groups: the actor's modules one level under ``net`` (the MoE decoder's
@@ -41,7 +42,7 @@ import torch  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.evaluation import clean_conditions  # noqa: E402
 from taga.runner import TagaRunner  # noqa: E402
-from taga.tasks import task_for_checkpoint  # noqa: E402
+from taga.tasks import apply_setting, task_for_checkpoint  # noqa: E402
 from gaze_analysis import roi_to_metric  # noqa: E402
 
 
@@ -74,6 +75,9 @@ def kl_shares(checkpoint: str, num_envs: int = 64, steps: int = 48, seed: int = 
     if "optimizer_state_dict" not in ckpt:
         raise SystemExit(f"{checkpoint} carries no optimiser state (a shipped or exported policy?)")
     task = clean_conditions(task_for_checkpoint(ckpt))
+    for setting in (ckpt.get("infos") or {}).get("meta", {}).get("settings", []):
+        if setting.startswith("alg."):  # the run's learner settings, e.g. its perception_lr_scale
+            apply_setting(task, setting)
     torch.manual_seed(seed)  # the stochastic policy's action samples
     env = G1TagaEnv(task.env, num_envs=num_envs, seed=seed)
     try:
@@ -102,13 +106,14 @@ def kl_shares(checkpoint: str, num_envs: int = 64, steps: int = 48, seed: int = 
 
     opt, lr = alg.optimizer, float(alg.learning_rate)
     (b1, b2), eps = opt.param_groups[0]["betas"], opt.param_groups[0]["eps"]
+    group_lr = {id(p): g["lr"] for g in opt.param_groups for p in g["params"]}  # a perception group steps faster
 
     def adam_step(p: torch.Tensor) -> torch.Tensor | None:
         st = opt.state.get(p)
         if not st:
             return None
         n = float(st["step"])
-        return -lr * (st["exp_avg"] / (1 - b1**n)) / ((st["exp_avg_sq"] / (1 - b2**n)).sqrt() + eps)
+        return -group_lr[id(p)] * (st["exp_avg"] / (1 - b1**n)) / ((st["exp_avg_sq"] / (1 - b2**n)).sqrt() + eps)
 
     groups: dict[str, list[torch.Tensor]] = {}
     for name, p in actor.named_parameters():

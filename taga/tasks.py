@@ -32,6 +32,11 @@ class PpoCfg:
     kl_adapt: str = "minibatch"
     """When the adaptive schedule adapts: after every mini-batch (rsl-rl's rule) or once per 'update'
     (taga.algorithms.ppo: rsl-rl's per-mini-batch rule drives the rate to its floor in every update here)."""
+    perception_lr_scale: float = 1.0
+    """Step-size multiple of the TAGA actor's perception path (depth encoder, f_roi, point features, query
+    projection, cross-attention) over the adaptive learning rate, in an optimiser group of its own (not in the
+    paper: one rate for the network; 1.0 keeps that). The decoder spends the KL the adaptive rate allows, and the
+    perception path got ~1 % of it (docs/results.md 2k-2m)."""
     gamma: float = 0.99
     """Discount factor (paper: 0.99)."""
     lam: float = 0.95
@@ -57,6 +62,7 @@ class PpoCfg:
             "schedule": self.schedule,
             "desired_kl": self.desired_kl,
             "kl_adapt": self.kl_adapt,
+            "perception_lr_scale": self.perception_lr_scale,
             "gamma": self.gamma,
             "lam": self.lam,
             "clip_param": self.clip_param,

@@ -44,6 +44,9 @@ class FakeTagaActor(MLPModel):
         }
         return super().forward(obs, masks, hidden_state, stochastic_output)
 
+    def perception_parameters(self) -> list[nn.Parameter]:
+        return list(self.aux_head.parameters())
+
 
 def random_obs(n: int, generator: torch.Generator | None = None) -> TensorDict:
     r = lambda *shape: torch.randn(n, *shape, generator=generator)  # noqa: E731
@@ -579,3 +582,64 @@ def test_per_update_kl_schedule_stops_early_and_adapts_once():
     assert round(loss["update_fraction"] * total) >= 1  # ... after at least one step (the first KL is 0)
     assert alg.learning_rate == adapted_lr(1e-2, loss["kl_last"], 1e-4) == 1e-2 / 1.5
     assert all(g["lr"] == alg.learning_rate for g in alg.optimizer.param_groups)
+
+
+# ------------------------------------------------------------------------------- perception step size
+def make_scaled_alg(scale: float, seed: int = 0) -> tuple[TagaPPO, FakeVecEnv]:
+    torch.manual_seed(seed)
+    env = FakeVecEnv(seed=seed)
+    cfg = train_cfg()
+    cfg["algorithm"]["perception_lr_scale"] = scale
+    cfg["multi_gpu"] = None
+    return TagaPPO.construct_algorithm(env.get_observations(), env, cfg, "cpu"), env
+
+
+def _moments_by_name(alg: TagaPPO) -> dict[str, torch.Tensor]:
+    names = {id(p): f"actor.{n}" for n, p in alg.actor.named_parameters()}
+    names.update({id(p): f"critic.{n}" for n, p in alg.critic.named_parameters()})
+    names.update({id(p): f"cmoe.{n}" for n, p in alg.cmoe.named_parameters()})
+    return {names[id(p)]: alg.optimizer.state[p]["exp_avg_sq"].clone()
+            for g in alg.optimizer.param_groups for p in g["params"] if p in alg.optimizer.state}
+
+
+def test_perception_lr_scale_steps_the_perception_path_at_its_multiple():
+    alg, env = make_scaled_alg(10.0)
+    groups = alg.optimizer.param_groups
+    assert len(groups) == 3  # actor + critic without perception, the CMoE head, perception
+    assert {id(p) for p in groups[2]["params"]} == {id(p) for p in alg.actor.aux_head.parameters()}
+    assert not {id(p) for p in groups[2]["params"]} & {id(p) for p in groups[0]["params"]}
+    rollout(alg, env, 4)
+    alg.update()
+    base = alg.learning_rate
+    assert [g["lr"] for g in groups] == [base, base, pytest.approx(10.0 * base)]
+    alg._set_learning_rate(2e-4)
+    assert [g["lr"] for g in alg.optimizer.param_groups] == [2e-4, 2e-4, pytest.approx(2e-3)]
+    plain, _ = make_scaled_alg(1.0)
+    assert len(plain.optimizer.param_groups) == 2  # rsl-rl's layout: actor + critic, then the CMoE head
+    with pytest.raises(ValueError, match="positive"):
+        make_scaled_alg(0.0)
+
+
+def test_perception_lr_scale_needs_perception_parameters(monkeypatch):
+    monkeypatch.setattr(FakeTagaActor, "perception_parameters", lambda self: [])
+    with pytest.raises(ValueError, match="perception parameters"):
+        make_scaled_alg(10.0)
+
+
+def test_checkpoints_hold_the_optimizer_state_in_one_layout_whatever_the_perception_group():
+    scaled, env = make_scaled_alg(10.0)
+    rollout(scaled, env, 4)
+    scaled.update()
+    moments = _moments_by_name(scaled)
+    saved = scaled.save()
+    assert [len(g["params"]) for g in saved["optimizer_state_dict"]["param_groups"]] == \
+        [len(g["params"]) for g in make_scaled_alg(1.0)[0].optimizer.param_groups]
+    assert all("lr_scale" not in g for g in saved["optimizer_state_dict"]["param_groups"])
+    for scale in (1.0, 10.0):  # into a run without the group, and back into one with it
+        other, _ = make_scaled_alg(scale, seed=1)
+        other.load(saved, None, strict=True)
+        got = _moments_by_name(other)
+        assert got.keys() == moments.keys()
+        assert all(torch.equal(got[k], moments[k]) for k in moments)
+        lrs = [g["lr"] for g in other.optimizer.param_groups]
+        assert lrs[0] == saved["learning_rate"] and lrs[-1] == pytest.approx(scale * saved["learning_rate"])

@@ -65,6 +65,7 @@ class TagaPPO(PPO):
         motion_library: MotionLibrary | None = None,
         rnd_cfg: dict | None = None,
         kl_adapt: str = "minibatch",
+        perception_lr_scale: float = 1.0,
         **ppo_kwargs,
     ) -> None:
         """Args beyond rsl-rl PPO's:
@@ -74,6 +75,9 @@ class TagaPPO(PPO):
             roi_margin: the boundary margin m of L_roi.
             motion_library: ready reference motion (tests); None loads ``amp_cfg["motion_dir"]`` or the default set.
             kl_adapt: "minibatch" (rsl-rl) or "update": when the adaptive schedule adapts (taga.algorithms.ppo).
+            perception_lr_scale: the actor's perception path (``actor.perception_parameters()``) steps at this
+                multiple of the learning rate, in an optimiser group of its own; 1.0 keeps rsl-rl's layout.
+                Checkpoints hold the optimiser state in rsl-rl's layout either way (``save`` / ``load``).
         """
         if rnd_cfg:
             raise ValueError("TagaPPO does not support RND (rnd_cfg must be None)")
@@ -106,6 +110,15 @@ class TagaPPO(PPO):
             self.cmoe = CmoeHead(self.cmoe_cfg, int(embed_dim), tuple(scan.shape[2:])).to(self.device)
             self.cmoe.across_ranks = self.is_multi_gpu
             self.optimizer.add_param_group({"params": list(self.cmoe.parameters())})
+        self._canonical_params = [p for g in self.optimizer.param_groups for p in g["params"]]
+        """The policy optimiser's parameters in rsl-rl's layout (actor + critic, then the CMoE head): the order
+        checkpoints store their Adam moments in."""
+        self._canonical_sizes = [len(g["params"]) for g in self.optimizer.param_groups]
+        self.perception_lr_scale = float(perception_lr_scale)
+        if self.perception_lr_scale <= 0:
+            raise ValueError(f"perception_lr_scale must be positive, got {perception_lr_scale}")
+        if self.perception_lr_scale != 1.0:
+            self._split_perception_group(actor)
 
         # AMP: discriminator (own optimiser), policy replay buffer, reference motion
         self.amp_cfg = AmpCfg.from_dict(amp_cfg) if amp_cfg is not None else None
@@ -370,7 +383,50 @@ class TagaPPO(PPO):
             torch.distributed.broadcast(lr_tensor, src=0)
             self.learning_rate = lr_tensor.item()
         for param_group in self.optimizer.param_groups:
-            param_group["lr"] = self.learning_rate
+            param_group["lr"] = self.learning_rate * param_group.get("lr_scale", 1.0)
+
+    # ------------------------------------------------------------------------------- perception step size
+    def _split_perception_group(self, actor) -> None:
+        """Move the actor's perception parameters into an optimiser group of their own (``lr_scale``)."""
+        get = getattr(actor, "perception_parameters", None)
+        perception = list(get()) if get is not None else []
+        if not perception:
+            raise ValueError("perception_lr_scale != 1 needs an actor with perception parameters "
+                             "(TagaActor.perception_parameters)")
+        ids = {id(p) for p in perception}
+        groups = [{"params": [p for p in g["params"] if id(p) not in ids]} for g in self.optimizer.param_groups]
+        groups.append({"params": perception, "lr_scale": self.perception_lr_scale})
+        self.optimizer = type(self.optimizer)(groups, **self.optimizer.defaults)
+        self._set_learning_rate_after_load(self.learning_rate)
+
+    def _canonical_optimizer_state(self) -> dict:
+        """The policy optimiser's state dict in rsl-rl's layout (what every checkpoint holds)."""
+        sd = self.optimizer.state_dict()
+        if len(self.optimizer.param_groups) == len(self._canonical_sizes):
+            return sd
+        grouped = [p for g in self.optimizer.param_groups for p in g["params"]]
+        pos = {id(p): i for i, p in enumerate(self._canonical_params)}
+        state = {pos[id(grouped[i])]: s for i, s in sd["state"].items()}
+        groups, start = [], 0
+        for g, n in zip(sd["param_groups"], self._canonical_sizes):
+            hyper = {k: v for k, v in g.items() if k not in ("params", "lr_scale")}
+            groups.append({**hyper, "lr": self.learning_rate, "params": list(range(start, start + n))})
+            start += n
+        return {"state": state, "param_groups": groups}
+
+    def _grouped_optimizer_state(self, canonical: dict) -> dict:
+        """A state dict in rsl-rl's layout, re-indexed for this optimiser's groups (the inverse of
+        ``_canonical_optimizer_state``)."""
+        if len(self.optimizer.param_groups) == len(self._canonical_sizes):
+            return canonical
+        sizes = [len(g["params"]) for g in canonical["param_groups"]]
+        if sizes != self._canonical_sizes:
+            raise ValueError(f"the optimizer state has groups of {sizes} parameters, this policy {self._canonical_sizes}")
+        flat = [i for g in canonical["param_groups"] for i in g["params"]]
+        by_id = dict(zip(flat, self._canonical_params))
+        grouped = {id(p): i for i, p in enumerate(p for g in self.optimizer.param_groups for p in g["params"])}
+        state = {grouped[id(by_id[i])]: s for i, s in canonical["state"].items()}
+        return {"state": state, "param_groups": self.optimizer.state_dict()["param_groups"]}
 
     def _taga_losses(self, batch: RolloutStorage.Batch) -> tuple[torch.Tensor | float, dict[str, torch.Tensor]]:
         """lambda_b L_roi + lambda_c L_con of the mini-batch (all rows, augmented ones included) and their logs.
@@ -440,6 +496,7 @@ class TagaPPO(PPO):
         """PPO's dict plus the CMoE head, the discriminator and its optimiser, the adaptive learning rate
         (``learning_rate``) and the AMP replay buffer (``amp_replay_state``, see ``replay_state``)."""
         saved = super().save()
+        saved["optimizer_state_dict"] = self._canonical_optimizer_state()
         saved["learning_rate"] = float(self.learning_rate)
         if self.cmoe is not None:
             saved["cmoe_state_dict"] = self.cmoe.state_dict()
@@ -464,6 +521,13 @@ class TagaPPO(PPO):
             load_cfg = {"actor": True, "critic": True, "optimizer": True, "iteration": True, "cmoe": True, "discriminator": True}
         self.load_notes: list[str] = []
         """What this load was asked for but the checkpoint did not have (old checkpoints)."""
+        if load_cfg.get("optimizer") and "optimizer_state_dict" in loaded_dict:
+            try:
+                grouped = self._grouped_optimizer_state(loaded_dict["optimizer_state_dict"])
+            except ValueError as err:
+                raise ValueError(f"cannot load the optimizer state ({err}); was the checkpoint trained with another "
+                                 "CMoE setting? Load without the optimizer (load_cfg optimizer=False).") from err
+            loaded_dict = {**loaded_dict, "optimizer_state_dict": grouped}
         try:
             load_iteration = super().load(loaded_dict, load_cfg, strict)
         except ValueError as err:
@@ -533,7 +597,7 @@ class TagaPPO(PPO):
         """The checkpoint's adaptive learning rate, into ``learning_rate`` and every policy parameter group."""
         self.learning_rate = lr
         for param_group in self.optimizer.param_groups:
-            param_group["lr"] = lr
+            param_group["lr"] = lr * param_group.get("lr_scale", 1.0)
 
     # ---------------------------------------------------------------------------------------------- multi-GPU
     def broadcast_parameters(self) -> None:

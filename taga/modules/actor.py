@@ -133,6 +133,11 @@ def _mlp_layers(in_dim: int, dims: list[int], activation: str, last_activation: 
     return layers
 
 
+PERCEPTION_MODULES = ("depth_encoder", "f_roi", "point_features", "f_proj", "attention")
+"""TagaNet's blocks between the depth image and height scan and e_pg: the gaze head, the point features, the
+attention's query projection and the cross-attention (the proprio encoder and the MoE decoder are not among them)."""
+
+
 class TagaActor(MLPModel):
     """TAGA actor (all Table 1 variants via ``variant``), an rsl-rl ``MLPModel`` subclass.
 
@@ -258,6 +263,12 @@ class TagaActor(MLPModel):
         cfg = self.cfg
         depth = obs[cfg.depth_group] if cfg.uses_depth else None
         return self.net.encode(self._proprio_input(obs), depth, obs[cfg.scan_group])[0]
+
+    def perception_parameters(self) -> list[nn.Parameter]:
+        """The parameters of the path from the depth image and the height scan to e_pg: ``PERCEPTION_MODULES``
+        of the net that this variant has (TagaPPO's ``perception_lr_scale`` steps them at their own rate)."""
+        return [p for name in PERCEPTION_MODULES if getattr(self.net, name, None) is not None
+                for p in getattr(self.net, name).parameters()]
 
     # ------------------------------------------------------------------------------------------------ inspection
     @torch.no_grad()
