@@ -38,6 +38,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
+from evaluate import load_policy  # noqa: E402
 from taga.algorithms.roi_loss import roi_boundary_loss  # noqa: E402
 from taga.common.subnormals import flush_subnormals  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
@@ -64,17 +65,10 @@ def check_compatible(teacher_env, student_env, teacher_groups: list[str], studen
 
 
 def _load_teacher(path: str):
-    """The teacher's deterministic actor (with its normaliser) and its task."""
-    ckpt = torch.load(path, weights_only=True, map_location="cpu")
-    task = task_for_checkpoint(ckpt)
-    task.env.terrain.kind = "flat"
-    env = G1TagaEnv(task.env, num_envs=1)
-    runner = TagaRunner(env, task.train, log_dir=None, meta={"task": task.name, "variant": task.variant})
-    runner.load(path, load_cfg={"actor": True, "critic": False, "optimizer": False, "iteration": False})
-    actor = runner.alg.actor.eval()
-    for p in actor.parameters():
-        p.requires_grad_(False)
-    return actor, task, list(actor.obs_groups)
+    """The teacher's deterministic policy (with its normaliser), its task and the observation groups it reads."""
+    factory, policy = load_policy(path)
+    task = factory()
+    return policy, task, list(task.train["obs_groups"]["actor"])
 
 
 def _gae(rewards, dones, values, last_value, gamma: float, lam: float) -> torch.Tensor:
