@@ -18,6 +18,14 @@ student itself reaches under PPO's noise. The critic is fitted on each rollout's
 run's gamma, lambda and reward weights: pass the same ``--set`` values), so that PPO does not start from the value
 of the old policy.
 
+``--mirror`` (on by default when the PPO run augments its batches with mirrored samples) also fits the student on
+every stored observation's left-right mirror, labelled with the mirror of the teacher's action: the student then
+learns the symmetrised teacher. Without it an asymmetric teacher (one PPO trained without the mirror, as the blind
+baseline) hands its asymmetry to the student, and PPO's augmentation cannot remove it: a mirrored sample's
+importance ratio pi(M a | M s) / pi_old(a | s) is about exp(-30) when the policy is that far from symmetric, so the
+clipped objective gives it no gradient (docs/results.md 2n). Each row reports the student's asymmetry, rsl-rl's
+symmetry metric mean((mu(M s) - M mu(s))^2) over the rollout's observations.
+
 The teacher reads a subset of the student's observations (g1_mlp: proprio + gait clock); its env must act like the
 student's (same action scale, decimation, gait clock and prior): ``check_compatible`` refuses otherwise. The output
 is a full checkpoint written by the student's runner (actor, critic, PPO and AMP optimisers, CMoE, curriculum,
@@ -40,6 +48,7 @@ import torch.nn.functional as F  # noqa: E402
 
 from evaluate import load_policy  # noqa: E402
 from taga.algorithms.roi_loss import roi_boundary_loss  # noqa: E402
+from taga.algorithms.symmetry import mirror_actions, mirror_obs  # noqa: E402
 from taga.common.subnormals import flush_subnormals  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.runner import TagaRunner  # noqa: E402
@@ -84,11 +93,24 @@ def _gae(rewards, dones, values, last_value, gamma: float, lam: float) -> torch.
     return returns
 
 
+def asymmetry(policy, obs) -> float:
+    """rsl-rl's symmetry metric of a deterministic policy on a batch of observations: mean((mu(M s) - M mu(s))^2)."""
+    with torch.no_grad():
+        return F.mse_loss(policy(mirror_obs(obs)), mirror_actions(policy(obs))).item()
+
+
+def _augments_with_mirror(alg_cfg: dict) -> bool:
+    sym = alg_cfg.get("symmetry_cfg")
+    return bool(sym) and bool(sym.get("use_data_augmentation", False))
+
+
 def distill(checkpoint: str, teacher: str, out: str, iterations: int = 40, num_envs: int = 128,
             settings: tuple[str, ...] = (), buffer: int = 8, epochs: int = 2, mini_batch: int = 1024,
             lr: float = 3e-4, critic_lr: float = 1e-4, critic_epochs: int = 4, beta_iterations: int = 10,
-            seed: int = 0, log=print) -> list[dict]:
-    """Run the DAgger loop (module docstring) and write ``out``; returns one row of figures per iteration."""
+            mirror: bool | None = None, seed: int = 0, log=print) -> list[dict]:
+    """Run the DAgger loop (module docstring) and write ``out``; returns one row of figures per iteration.
+
+    ``mirror`` None: on iff the student's PPO config augments with mirrored samples."""
     if os.path.abspath(out) == os.path.abspath(checkpoint):
         raise SystemExit("--out must be another file than --checkpoint")
     torch.manual_seed(seed)
@@ -98,13 +120,15 @@ def distill(checkpoint: str, teacher: str, out: str, iterations: int = 40, num_e
     for s in settings:
         apply_setting(task, s)
     env = G1TagaEnv(task.env, num_envs=num_envs, seed=seed)
+    alg_cfg = task.train["algorithm"]
+    if mirror is None:
+        mirror = _augments_with_mirror(alg_cfg)
     meta = dict((ckpt.get("infos") or {}).get("meta", {}))
-    meta["distilled_from"] = {"teacher": os.path.basename(teacher), "iterations": iterations}
+    meta["distilled_from"] = {"teacher": os.path.basename(teacher), "iterations": iterations, "mirror": mirror}
     runner = TagaRunner(env, task.train, log_dir=None, meta=meta)
     runner.load(checkpoint)
     check_compatible(t_task.env, task.env, t_groups, env.get_observations())
     actor, critic = runner.alg.actor, runner.alg.critic
-    alg_cfg = task.train["algorithm"]
     gamma, lam = alg_cfg["gamma"], alg_cfg["lam"]
     roi_coef = float(alg_cfg.get("roi_loss_coef", 0.0)) if getattr(actor, "gaze_learnable", False) else 0.0
     a_opt = torch.optim.Adam([p for p in actor.parameters() if p.requires_grad], lr=lr)
@@ -132,10 +156,19 @@ def distill(checkpoint: str, teacher: str, out: str, iterations: int = 40, num_e
                 done.append(d.float().clone())
             roll = torch.cat(stored)  # (steps * N) rows, step-major
             target_all = torch.cat(labels)
+            if it == 0:
+                log(f"teacher asymmetry {asymmetry(t_actor, roll):.4g} (student {asymmetry(actor, roll):.4g}) "
+                    f"on the first rollout; mirror {'on' if mirror else 'off'}")
             mse_before = F.mse_loss(actor(roll), target_all).item()
             values = critic(roll).squeeze(-1).view(steps, num_envs)
             returns = _gae(torch.stack(rew), torch.stack(done), values, critic(obs).squeeze(-1), gamma, lam)
-        data.append((roll, target_all))
+            flat_ret = returns.reshape(-1)
+            fit_obs, fit_tgt = roll, target_all
+            if mirror:  # the symmetrised teacher: M s is labelled M a_teacher(s); the value is mirror-invariant
+                fit_obs = torch.cat((roll, mirror_obs(roll)))
+                fit_tgt = torch.cat((target_all, mirror_actions(target_all)))
+                flat_ret = torch.cat((flat_ret, flat_ret))
+        data.append((fit_obs, fit_tgt))
         data = data[-buffer:]
         all_obs = torch.cat([d[0] for d in data])
         all_tgt = torch.cat([d[1] for d in data])
@@ -151,18 +184,17 @@ def distill(checkpoint: str, teacher: str, out: str, iterations: int = 40, num_e
                 a_opt.step()
         with torch.no_grad():
             mse_after = F.mse_loss(actor(roll), target_all).item()
-        flat_ret = returns.reshape(-1)
         v_loss = 0.0
         for _ in range(critic_epochs):
             for idx in torch.randperm(flat_ret.shape[0]).split(mini_batch):
-                c_loss = F.mse_loss(critic(roll[idx]).squeeze(-1), flat_ret[idx])
+                c_loss = F.mse_loss(critic(fit_obs[idx]).squeeze(-1), flat_ret[idx])
                 c_opt.zero_grad(set_to_none=True)
                 c_loss.backward()
                 torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
                 c_opt.step()
                 v_loss = c_loss.item()
         row = {"iteration": it, "beta": beta, "mse_on_new_states": mse_before,
-               "mse_after_fit": mse_after, "value_loss": v_loss,
+               "mse_after_fit": mse_after, "value_loss": v_loss, "asymmetry": asymmetry(actor, roll),
                "reward_per_step": torch.stack(rew).mean().item(), "mean_level": env.levels.float().mean().item(),
                "seconds": time.time() - t0}
         rows.append(row)
@@ -186,6 +218,9 @@ def main(argv=None) -> None:
     p.add_argument("--lr", type=float, default=3e-4, help="the actor's Adam step size")
     p.add_argument("--beta_iterations", type=int, default=10,
                    help="rollouts over which the teacher's share of the executed actions falls from 1 to 0")
+    p.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=None,
+                   help="also fit the mirrored observations on the mirrored labels (default: on iff the PPO run "
+                        "augments with the mirror)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.PATH=VALUE",
                    help="the PPO run's settings (taga.tasks.apply_setting), for the critic's returns")
@@ -193,7 +228,7 @@ def main(argv=None) -> None:
     try:
         distill(a.checkpoint, a.teacher, a.out, iterations=a.iterations, num_envs=a.num_envs,
                 settings=tuple(a.settings), buffer=a.buffer, epochs=a.epochs, lr=a.lr,
-                beta_iterations=a.beta_iterations, seed=a.seed)
+                beta_iterations=a.beta_iterations, mirror=a.mirror, seed=a.seed)
     except ValueError as err:
         raise SystemExit(str(err)) from None
 

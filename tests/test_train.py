@@ -323,9 +323,41 @@ def test_distill_teacher_fits_the_student_to_the_teacher_and_keeps_the_rest(run_
     # the actor's observation normaliser is the PPO run's, not refitted on the DAgger data
     norm = [k for k in a["actor_state_dict"] if "normalizer" in k]
     assert norm and all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in norm)
-    assert b["infos"]["meta"]["distilled_from"] == {"teacher": "g1_mlp_stage2.pt", "iterations": 2}
+    # g1_taga augments with the mirror, so the distillation fits the mirrored samples too by default
+    assert b["infos"]["meta"]["distilled_from"] == {"teacher": "g1_mlp_stage2.pt", "iterations": 2, "mirror": True}
     with pytest.raises(SystemExit, match="another file"):
         dt.distill(src, teacher, src, iterations=1)
+
+
+def test_distill_teacher_with_the_mirror_fits_the_symmetrised_teacher(run_dir, tmp_path):
+    """The blind baseline's teacher was trained without the mirror and is asymmetric; fitted on it alone the student
+    inherits that asymmetry, fitted on the mirrored samples as well it comes out near symmetric."""
+    from evaluate import load_policy
+
+    dt = load_script("distill_teacher")
+    src = os.path.join(run_dir, "model_0.pt")
+    teacher = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "g1_mlp_stage2.pt")
+    kw = dict(iterations=1, num_envs=4, settings=("env.terrain.kind='flat'",), buffer=1, epochs=40, mini_batch=48,
+              lr=1e-3, beta_iterations=1, log=lambda *_: None)
+    off = dt.distill(src, teacher, str(tmp_path / "off" / "model_0.pt"), mirror=False, **kw)[-1]
+    on = dt.distill(src, teacher, str(tmp_path / "on" / "model_0.pt"), mirror=True, **kw)[-1]
+    # the teacher's own asymmetry on states of the same kind (the student's flat-ground env, teacher driving)
+    from taga.envs.g1_env import G1TagaEnv
+    from taga.tasks import apply_setting, task_for_checkpoint
+
+    _, t_policy = load_policy(teacher)
+    task = task_for_checkpoint(torch.load(src, weights_only=True))
+    apply_setting(task, "env.terrain.kind='flat'")
+    env = G1TagaEnv(task.env, num_envs=4, seed=0)
+    obs, rows = env.get_observations(), []
+    with torch.no_grad():
+        for _ in range(24):
+            rows.append(obs.clone())
+            obs, *_ = env.step(t_policy(obs))
+    t_asym = dt.asymmetry(t_policy, torch.cat(rows))
+    assert t_asym > 0.1  # the premise: the teacher is far from symmetric
+    assert off["asymmetry"] > 0.5 * t_asym
+    assert on["asymmetry"] < 0.25 * off["asymmetry"]
 
 
 def test_distill_teacher_refuses_a_teacher_whose_actions_mean_something_else():
