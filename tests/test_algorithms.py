@@ -423,7 +423,7 @@ def test_update_end_to_end_reports_every_term():
     rollout(alg, env, cfg["num_steps_per_env"])
     loss = alg.update()
     expected = {
-        "surrogate", "value", "entropy", "symmetry", "con", "roi", "gate_entropy",
+        "surrogate", "value", "entropy", "symmetry", "mirror_in_clip", "con", "roi", "gate_entropy",
         "amp_disc", "amp_grad_pen", "disc_acc_policy", "disc_acc_expert", "amp_reward", "amp_gate",
     } | KL_TRACE_KEYS  # fmt: skip
     assert set(loss) == expected
@@ -436,6 +436,27 @@ def test_update_end_to_end_reports_every_term():
     torch.testing.assert_close(alg.cmoe.prototypes.norm(dim=-1), torch.ones(4))
     assert any(not torch.equal(before[k], v) for k, v in alg.discriminator.state_dict().items())
     assert len(alg.amp_replay) == env.num_envs * cfg["num_steps_per_env"]
+
+
+def test_mirror_in_clip_tells_an_inert_mirror_from_a_working_one():
+    """The mirrored samples' importance ratio pi(M a | M s) / pi_old(a | s) is 1 for a symmetric policy (here: a
+    constant zero mean, one std for every joint) and about 0 for a random policy with a small std, whose mirrored
+    actions lie far outside its distribution: the augmentation then gives no gradient (docs/results.md 2n)."""
+    fractions = {}
+    for name, std in (("symmetric", 1.0), ("asymmetric", 0.05)):
+        alg, env, cfg = make_alg(amp=False, cmoe=False)
+        alg.actor.distribution.std_param.data.fill_(std)
+        alg.learning_rate = 1e-7  # the policy stays the one measured: the ratio moves by the mirror alone
+        for group in alg.optimizer.param_groups:
+            group["lr"] = 1e-7
+        if name == "symmetric":
+            last = alg.actor.mlp[-1]
+            last.weight.data.zero_()
+            last.bias.data.zero_()
+        rollout(alg, env, cfg["num_steps_per_env"])
+        fractions[name] = alg.update()["mirror_in_clip"]
+    assert fractions["symmetric"] > 0.9
+    assert fractions["asymmetric"] < 0.05
 
 
 def test_variants_without_amp_cmoe_gaze_or_symmetry():

@@ -275,6 +275,11 @@ class TagaPPO(PPO):
                         break  # early stop: this mini-batch is not stepped, the rest of the update is skipped
 
                 ratio = torch.exp(actions_log_prob - torch.squeeze(batch.old_actions_log_prob))
+                if ratio.shape[0] > n:
+                    # The mirrored rows' ratio is pi(M a | M s) / pi_old(a | s): only where the policy is near
+                    # symmetric does it fall inside the clip range, i.e. does the augmentation give a gradient at all
+                    # (docs/results.md 2n: at 0.0 the mirror is inert and costs half the update).
+                    terms["mirror_in_clip"] = ((ratio[n:].detach() - 1.0).abs() <= self.clip_param).float().mean()
                 advantages = torch.squeeze(batch.advantages)
                 surrogate = -advantages * ratio
                 surrogate_clipped = -advantages * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)
