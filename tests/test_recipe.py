@@ -46,14 +46,25 @@ def test_gait_clock_advances_and_restarts_at_reset():
     try:
         period = env.cfg.gait_period_s
         assert period > 0
+        start = env.gait_phase.clone()
+        assert all(float(p) in (0.0, 0.5) for p in start)  # the left or the right leg first
         for _ in range(10):
             obs, *_ = env.step(torch.zeros(4, 29))
-        expect = torch.remainder(torch.tensor(10 * env.dt / period), 1.0)
+        expect = torch.remainder(start + 10 * env.dt / period, 1.0)
         live = env.sim_steps == 10
         assert bool(live.any())
-        assert torch.allclose(env.gait_phase[live], expect.expand(int(live.sum())))
+        assert torch.allclose(env.gait_phase[live], expect[live])
         phase = 2 * math.pi * torch.stack([env.gait_phase, torch.remainder(env.gait_phase + 0.5, 1.0)], dim=1)
         assert torch.allclose(obs["gait"], torch.cat([phase.sin(), phase.cos()], dim=1), atol=1e-6)
+        # over many resets the two starts come about equally often (400 draws: 200 +- 3 sigma = 30)
+        starts = []
+        for _ in range(100):
+            env._reset_envs(torch.arange(4))
+            starts.append(env.gait_phase.clone())
+        starts = torch.cat(starts)
+        assert set(starts.tolist()) == {0.0, 0.5}
+        assert abs(int((starts == 0.5).sum()) - 200) < 30
+        env.cfg.gait_mirror_start = False
         env._reset_envs(torch.tensor([0]))
         assert float(env.gait_phase[0]) == 0.0
     finally:

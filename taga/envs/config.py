@@ -199,6 +199,12 @@ class EnvCfg:
     advancing by dt / period each step (the right leg half a period behind the left), hands out sin / cos of each
     leg's phase as the ``gait`` observation group, and the gait_contact / swing_height terms read it
     (their constants in RewardParams); 0 turns the clock off."""
+    gait_mirror_start: bool = True
+    """With the gait clock: a reset starts an env's clock at phase 0 (the left leg's stance first) or, with
+    probability 1/2, at 0.5 (the right leg's first: the mirror image of the other start), so that the episodes'
+    start states are mirror-symmetric as a whole. Started always at 0, a symmetric policy whose gait settled into a
+    turning limit cycle entered the same cycle in every episode and turned one way everywhere (docs/results.md 2n);
+    False restores that start."""
     action_clip: float = 10.0
     """Actions are clipped to [-action_clip, action_clip] before scaling."""
     nthread: int = 0

@@ -621,7 +621,10 @@ class G1TagaEnv(VecEnv):
         self.last_contact[ids] = False
         self.gait_log[ids] = 0.0
         gait_phase = self.gait_phase.clone()
-        gait_phase[ids] = 0.0
+        if self.cfg.gait_mirror_start:  # left or right leg first, 1/2 each (EnvCfg.gait_mirror_start)
+            gait_phase[ids] = 0.5 * (torch.rand(n, generator=self.rng) < 0.5).to(dev, gait_phase.dtype)
+        else:
+            gait_phase[ids] = 0.0
         self.gait_phase = gait_phase
         # A reset renders a fresh frame, then the camera runs at a random phase of its frame period (cameras are
         # not synchronised to the episode): every step then renders ~60 % of the envs, which the worker thread
