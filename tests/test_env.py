@@ -214,6 +214,29 @@ def test_a_state_without_the_gait_log_loads_with_a_note():
     assert env.gait_log.abs().sum() == 0
 
 
+def test_curriculum_counts_progress_along_the_heading_not_a_walk_beside_the_terrain():
+    env = make_env("g1_mlp", 3, seed=0, terrain__kind="grid")
+    env.levels[:] = 3
+    env.sim_steps[:] = 500
+    env.commands[:, :2] = torch.tensor([1.0, 0.0])  # 10 m asked in 10 s
+    h = env.target_heading.clone()
+    # env 0 4.5 m along its tile's heading, env 1 4.5 m across it, env 2 4.5 m back
+    for i, (along, across) in enumerate([(4.5, 0.0), (0.0, 4.5), (-4.5, 0.0)]):
+        c, s = float(torch.cos(h[i])), float(torch.sin(h[i]))
+        env.np_qpos[i, 0] = env.spawn_pos[i, 0].item() + along * c - across * s
+        env.np_qpos[i, 1] = env.spawn_pos[i, 1].item() + along * s + across * c
+    env.batch.forward()
+    env._state = env._build_state(advance=False)
+    walked, _ = env._episode_distances(torch.arange(3))
+    assert walked.tolist() == pytest.approx([4.5, 0.0, 0.0], abs=1e-3)
+    env._curriculum(torch.arange(3))
+    assert env.levels.tolist() == [4, 2, 2]
+    env.cfg.terrain.progress_along_heading = False  # legged_gym's planar rule promotes all three
+    env.levels[:] = 3
+    walked, _ = env._episode_distances(torch.arange(3))
+    assert walked.tolist() == pytest.approx([4.5, 4.5, 4.5], abs=1e-3)
+
+
 def test_curriculum_promotes_walkers_and_demotes_stragglers():
     env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
     assert env.terrain.curriculum and env.terrain.num_rows == 10

@@ -144,6 +144,11 @@ class TerrainCfg:
     than the 9 types make a reduced test grid)."""
     curriculum: bool = True
     """Move envs between levels by walking distance (grid only)."""
+    progress_along_heading: bool = True
+    """On tiles that steer (every kind but flat): the curriculum's walked distance is the progress along the tile's
+    heading, max(0, (p - spawn) . heading), the traversal the paper promotes on, rather than the planar distance
+    from the spawn point (legged_gym's rule, False), which a policy that turns away from an obstacle and walks beside
+    it also earns (docs/results.md 2n)."""
     max_init_level: int = 2
     """Envs start on a level drawn uniformly from [0, max_init_level]."""
     pit_free_rows: int = 1

@@ -571,9 +571,15 @@ class G1TagaEnv(VecEnv):
             self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
 
     def _episode_distances(self, ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(planar distance walked from the spawn point, |commanded planar velocity| x episode duration) [m] of the
-        ``ids`` envs' running episodes: what the curriculum rule compares."""
-        walked = (self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]).norm(dim=-1)
+        """(distance walked, |commanded planar velocity| x episode duration) [m] of the ``ids`` envs' running
+        episodes: what the curriculum rule compares. Walked is the progress along the tile's heading where the
+        terrain steers and ``TerrainCfg.progress_along_heading``, else the planar distance from the spawn point."""
+        delta = self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]
+        if self.terrain.steer and self.cfg.terrain.progress_along_heading:
+            h = self.target_heading[ids]
+            walked = (delta[:, 0] * torch.cos(h) + delta[:, 1] * torch.sin(h)).clamp(min=0.0)
+        else:
+            walked = delta.norm(dim=-1)
         # sim_steps, not episode_length_buf: rsl-rl randomises the latter at every learn() (init_at_random_ep_len)
         commanded = self.commands[ids, :2].norm(dim=-1) * self.sim_steps[ids].float() * self.dt
         return walked, commanded
