@@ -29,12 +29,8 @@ import torch  # noqa: E402
 
 from evaluate import load_policy  # noqa: E402
 from taga.algorithms.symmetry import mirror_actions, mirror_obs  # noqa: E402
+from taga.common.math import wrap_to_pi, yaw_from_quat  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
-
-
-def _yaw(qpos: torch.Tensor) -> torch.Tensor:
-    w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
-    return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 def yaw_rate(factory, policy, mirrored: bool, start_phase: float, envs: int, steps: int) -> tuple[float, float]:
@@ -58,9 +54,9 @@ def yaw_rate(factory, policy, mirrored: bool, start_phase: float, envs: int, ste
             obs, _, dones, _ = env.step(a_m if mirrored else a)
             env.commands = cmd.clone()
             alive &= ~(dones.cpu() > 0)
-            yaws.append(_yaw(torch.as_tensor(env.np_qpos)))
+            yaws.append(yaw_from_quat(torch.as_tensor(env.np_qpos[:, 3:7])))
     y = torch.stack(yaws)
-    d = torch.atan2(torch.sin(y[1:] - y[:-1]), torch.cos(y[1:] - y[:-1])).sum(0) / ((steps - 1) * env.dt)
+    d = wrap_to_pi(y[1:] - y[:-1]).sum(0) / ((steps - 1) * env.dt)
     rate = math.degrees(d[alive].mean().item()) if bool(alive.any()) else float("nan")
     return rate, sum(diffs) / len(diffs)
 
