@@ -84,7 +84,7 @@ class TaskCfg:
     train: dict
     """rsl-rl train config (OnPolicyRunner's train_cfg)."""
     variant: str = "mlp"
-    """Actor variant: 'mlp', 'taga', 'fullscan', 'inactive_gaze', 'hs_only' (checked on checkpoint load)."""
+    """Actor variant: 'mlp', 'mlp_scan', 'taga', 'fullscan', 'inactive_gaze', 'hs_only' (checked on checkpoint load)."""
     ppo: PpoCfg = field(default_factory=PpoCfg)
     """PPO numbers the train dict was built from."""
     cpu_num_envs: int = 64
@@ -249,6 +249,42 @@ G1_TAGA_CPU_ITERATIONS = 3000
 """g1_taga's CPU iterations (9.2 M samples at 128 envs; resume with --resume to go on)."""
 
 
+def _terrain_env(stage: int, paper: bool) -> EnvCfg:
+    """The env of the terrain tasks (g1_taga, g1_mlp_scan): the curriculum grid, and unless ``paper`` the walking
+    recipe with g1_taga's terms (forward progress, the stronger gait-clock terms, clearance at the lowest point)."""
+    env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="grid", curriculum=True)), stage)
+    if not paper:
+        _apply_walking_recipe(env)
+        env.reward_weights.update(G1_TAGA_RECIPE_TERMS)
+        env.reward_weights.update(G1_TAGA_GAIT_WEIGHTS)
+        env.rewards.clearance_at_lowest_point = G1_TAGA_CLEARANCE_AT_LOWEST_POINT
+    return env
+
+
+def g1_mlp_scan(stage: int = 1, paper: bool = False) -> TaskCfg:
+    """A seeing MLP teacher on g1_taga's terrain env (not a task of the paper): rsl-rl MLP actor over proprio, the
+    gait clock and the whole height scan flattened (taga.modules.scan_mlp), MLP critic over the same plus the
+    privileged group, plain PPO (TagaPPO with AMP, CMoE and L_roi off), no depth and no symmetry augmentation.
+
+    Its env is g1_taga's (the same reward, clock, curriculum and observations but depth), so its walk over the
+    terrain can be distilled into the TAGA actor with scripts/distill_teacher.py; ``scripts/widen_mlp.py`` starts
+    it from the blind baseline's walk (the scan's input columns at zero)."""
+    ppo = PpoCfg() if paper else _walking_recipe_ppo()
+    env = _terrain_env(stage, paper)
+    env.observations.depth = False
+    env.observations.amp = False
+    mlp = {"class_name": "taga.modules.scan_mlp:ScanMLPModel", "hidden_dims": [256, 128, 128], "activation": "elu",
+           "obs_normalization": True}
+    actor = {**mlp, "distribution_cfg": _distribution(ppo)}
+    clock = [] if paper else ["gait"]
+    # height_scan last: the blind baseline's inputs are a prefix, so widen_mlp.py can copy its weights
+    groups = {"actor": ["proprio", *clock, "height_scan"], "critic": ["proprio", *clock, "privileged", "height_scan"]}
+    plain = {"amp_cfg": None, "cmoe_cfg": None, "roi_loss_coef": 0.0}
+    train = _train_dict(ppo, stage, actor, dict(mlp), "taga.algorithms.taga_ppo:TagaPPO", plain, groups)
+    return TaskCfg(name="g1_mlp_scan", env=env, train=train, variant="mlp_scan", ppo=ppo,
+                   cpu_num_envs=G1_MLP_CPU_NUM_ENVS, cpu_iterations=G1_MLP_CPU_ITERATIONS)
+
+
 def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool = False) -> TaskCfg:
     """TAGA on the curriculum terrain grid: TAGA actor, asymmetric critic, TagaPPO with AMP, CMoE, L_roi, symmetry.
 
@@ -257,13 +293,8 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool
     gaze loss, symmetry and the curriculum are all on. ``paper=True`` keeps the paper's reward table and PPO table
     and no clock."""
     ppo = PpoCfg() if paper else _walking_recipe_ppo()
-    env = _stage_env(EnvCfg(terrain=TerrainCfg(kind="grid", curriculum=True)), stage)
+    env = _terrain_env(stage, paper)
     env.observations.depth = variant != "hs_only"
-    if not paper:
-        _apply_walking_recipe(env)
-        env.reward_weights.update(G1_TAGA_RECIPE_TERMS)
-        env.reward_weights.update(G1_TAGA_GAIT_WEIGHTS)
-        env.rewards.clearance_at_lowest_point = G1_TAGA_CLEARANCE_AT_LOWEST_POINT
     clock = [] if paper else ["gait"]
     actor_groups = ["proprio", *clock, "height_scan"] + (["depth"] if env.observations.depth else [])
     actor = {"class_name": "taga.modules.actor:TagaActor", "variant": variant, "obs_normalization": True,
@@ -291,6 +322,7 @@ def g1_taga(stage: int = 1, variant: str = "taga", amp: bool = True, paper: bool
 TASKS: dict[str, Callable[..., TaskCfg]] = {
     "g1_taga": g1_taga,
     "g1_mlp": g1_mlp,
+    "g1_mlp_scan": g1_mlp_scan,
 }
 
 

@@ -528,3 +528,70 @@ def test_actor_point_normalisation_comes_from_the_config_and_old_state_dicts_loa
     moved = copy.deepcopy(raw)
     moved.net.point_features.renormalise(cfg.point_z_reference, cfg.point_z_scale)
     torch.testing.assert_close(moved(obs), raw(obs), atol=1e-5, rtol=1e-5)
+
+
+# ------------------------------------------------------------------------------------------- ScanMLPModel
+def _scan_obs(n: int = 6) -> TensorDict:
+    g = torch.Generator().manual_seed(3)
+    return TensorDict({"proprio": torch.randn(n, 7, generator=g), "gait": torch.randn(n, 4, generator=g),
+                       "height_scan": torch.randn(n, 3, 5, 5, generator=g)}, batch_size=[n])
+
+
+def test_scan_mlp_flattens_each_group_and_is_rsl_rls_mlp_on_the_flat_vector():
+    from rsl_rl.models import MLPModel
+
+    from taga.modules.scan_mlp import ScanMLPModel
+
+    obs = _scan_obs()
+    groups = {"actor": ["proprio", "gait", "height_scan"]}
+    model = ScanMLPModel(obs, groups, "actor", 3, hidden_dims=[16], obs_normalization=True)
+    assert model.obs_dim == 7 + 4 + 75
+    assert model.group_slices() == {"proprio": slice(0, 7), "gait": slice(7, 11), "height_scan": slice(11, 86)}
+    flat = TensorDict({"flat": torch.cat([obs["proprio"], obs["gait"], obs["height_scan"].reshape(6, -1)], -1)},
+                      batch_size=[6])
+    ref = MLPModel(flat, {"actor": ["flat"]}, "actor", 3, hidden_dims=[16], obs_normalization=True)
+    ref.load_state_dict(model.state_dict())  # the same state-dict layout
+    model.update_normalization(obs)
+    ref.update_normalization(flat)
+    assert torch.equal(model.obs_normalizer._mean, ref.obs_normalizer._mean)
+    model.eval(), ref.eval()
+    assert torch.allclose(model(obs), ref(flat), atol=1e-6)
+    with pytest.raises(ValueError, match="depth"):
+        ScanMLPModel(obs, {"actor": ["proprio", "depth"]}, "actor", 3, hidden_dims=[16])
+
+
+def test_widening_a_blind_mlp_keeps_its_actions_and_zeroes_the_scan_columns():
+    import importlib.util
+    import os
+
+    from rsl_rl.models import MLPModel
+
+    from taga.modules.scan_mlp import ScanMLPModel
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "widen_mlp.py")
+    spec = importlib.util.spec_from_file_location("widen_mlp", path)
+    wm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(wm)
+
+    obs = _scan_obs()
+    blind = MLPModel(obs, {"actor": ["proprio", "gait"]}, "actor", 3, hidden_dims=[16, 8], obs_normalization=True)
+    blind.update_normalization(obs)
+    with torch.no_grad():  # a trained-looking first layer: nothing zero by chance
+        blind.mlp[0].weight.normal_()
+    wide = ScanMLPModel(obs, {"actor": ["proprio", "gait", "height_scan"]}, "actor", 3, hidden_dims=[16, 8],
+                        obs_normalization=True)
+    wide.load_state_dict(wm.widen_state(blind.state_dict(), wide.state_dict(), 11))
+    assert torch.equal(wide.mlp[0].weight[:, :11], blind.mlp[0].weight)
+    assert torch.count_nonzero(wide.mlp[0].weight[:, 11:]) == 0
+    wm.set_scan_statistics(wide, torch.cat([obs["proprio"], obs["gait"], obs["height_scan"].flatten(1)], -1), 11)
+    assert torch.allclose(wide.obs_normalizer._mean[0, 11:], obs["height_scan"].flatten(1).mean(0))
+    assert torch.equal(wide.obs_normalizer._mean[0, :11], blind.obs_normalizer._mean[0])
+    blind.eval(), wide.eval()
+    assert torch.allclose(wide(obs), blind(obs), atol=1e-6)
+    # the scan now moves the action once the scan columns learn
+    with torch.no_grad():
+        wide.mlp[0].weight[:, 11:] = 0.1
+    assert not torch.allclose(wide(obs), blind(obs), atol=1e-3)
+    other = MLPModel(obs, {"actor": ["proprio", "gait"]}, "actor", 3, hidden_dims=[32, 8], obs_normalization=True)
+    with pytest.raises(ValueError, match="mlp"):
+        wm.widen_state(other.state_dict(), wide.state_dict(), 11)

@@ -373,3 +373,30 @@ def test_distill_teacher_refuses_a_teacher_whose_actions_mean_something_else():
         dt.check_compatible(get_task("g1_mlp", paper=True).env, student, ["proprio"], obs)
     with pytest.raises(ValueError, match="'depth'"):
         dt.check_compatible(get_task("g1_mlp").env, student, ["proprio", "depth"], obs)
+
+
+def test_widen_mlp_starts_the_seeing_teacher_from_the_blind_walk(tmp_path):
+    from tensordict import TensorDict
+
+    from taga.tasks import get_task
+
+    wm = load_script("widen_mlp")
+    blind = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "g1_mlp_stage2.pt")
+    out = str(tmp_path / "widened" / "model_0.pt")
+    wm.main(["--blind", blind, "--out", out, "--num_envs", "2", "--steps", "3", "--set", "env.terrain.kind='flat'"])
+    ckpt = torch.load(out, weights_only=True)
+    assert ckpt["infos"]["meta"]["task"] == "g1_mlp_scan" and ckpt["infos"]["meta"]["variant"] == "mlp_scan"
+    b = torch.load(blind, weights_only=True)["actor_state_dict"]["mlp.0.weight"]
+    w = ckpt["actor_state_dict"]["mlp.0.weight"]
+    assert torch.equal(w[:, : b.shape[1]], b) and w.shape[1] == b.shape[1] + 3 * 21 * 21
+    d = str(tmp_path / "run")
+    train.main(["--task", "g1_mlp_scan", "--checkpoint", out, "--num_envs", "2", "--max_iterations", "1",
+                "--terrain", "flat", "--log_dir", d, "--device", "cpu"])
+    assert torch.load(os.path.join(d, "model_0.pt"), weights_only=True)["iterations_done"] == 1
+    # its actions mean what the TAGA student's do, and the student's env hands out every group it reads
+    dt = load_script("distill_teacher")
+    teacher = get_task("g1_mlp_scan")
+    obs = TensorDict({g: torch.zeros(1, 3) for g in ("proprio", "gait", "height_scan")}, batch_size=[1])
+    dt.check_compatible(teacher.env, get_task("g1_taga").env, teacher.train["obs_groups"]["actor"], obs)
+    with pytest.raises(SystemExit, match="g1_mlp"):
+        wm.main(["--blind", out, "--out", str(tmp_path / "again.pt")])
