@@ -12,8 +12,11 @@ env's observations: the largest action difference is printed and must stay below
 matrix product whose sum runs over more, zero, terms). The observation normalisers keep the
 blind statistics on the shared columns; the scan columns get the mean and variance of the scan over
 ``--steps`` steps of the new env under that policy (otherwise they would start at mean 0, variance 1 and, behind
-the blind run's sample count, move only slowly). The PPO optimiser starts fresh, at the task's initial learning
-rate (the blind run's Adam moments belong to other shapes); the env (curriculum, levels) is the new one's.
+the blind run's sample count, move only slowly). The PPO optimiser starts fresh (the blind run's Adam moments
+belong to other shapes) at the blind run's last adaptive learning rate (``--learning_rate`` to choose another):
+fresh Adam steps every weight by about the learning rate whatever its gradient, and at the task's initial 1e-3 the
+1323 new columns moved the first update's KL to 42-84 and the walk collapsed into standing within 100 iterations
+(docs/results.md 2o). The env (curriculum, levels) is the new one's.
 """
 
 from __future__ import annotations
@@ -79,6 +82,7 @@ def main(argv=None) -> None:
     p.add_argument("--num_envs", type=int, default=None, help="default: the task's CPU env count")
     p.add_argument("--steps", type=int, default=50, help="env steps whose scans set the scan columns' statistics")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--learning_rate", type=float, default=None, help="default: the blind checkpoint's adaptive rate")
     p.add_argument("--set", dest="settings", action="append", default=[], help="g1_mlp_scan override")
     args = p.parse_args(argv)
 
@@ -99,6 +103,11 @@ def main(argv=None) -> None:
             raise SystemExit(f"{name}: the height scan must be the last input group, got {list(slices)}")
         blind_dim = slices["height_scan"].start
         model.load_state_dict(widen_state(state, model.state_dict(), blind_dim))
+
+    lr = args.learning_rate if args.learning_rate is not None else blind.get("learning_rate")
+    if lr is not None:
+        alg._set_learning_rate_after_load(float(lr))
+    print(f"PPO learning rate: {alg.learning_rate:.3g}")
 
     # scan statistics from the new env under the widened (= blind) policy
     obs = env.get_observations()

@@ -247,6 +247,22 @@ def test_swing_clearance_pays_scheduled_swing_feet_up_to_the_target():
     assert torch.allclose(R.swing_clearance(s, P), torch.tensor([0.04 / 0.08, 1.0]))
 
 
+def test_gait_tracking_gate_pays_the_clock_only_as_the_robot_moves_as_commanded():
+    # both envs step perfectly (right foot in swing at the target height, left in stance); env 0 moves at its
+    # command, env 1 steps in place under a 0.5 m/s command
+    phase = torch.tensor([[0.2, 0.7], [0.2, 0.7]])
+    contact = torch.tensor([[True, False], [True, False]])
+    height = torch.tensor([[0.0, 0.08], [0.0, 0.08]])
+    command = torch.tensor([[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    vel = torch.tensor([[0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    s = make_state(B=2, gait_phase=phase, foot_contact=contact, foot_height=height, command=command, torso_lin_vel=vel)
+    gated = R.RewardParams(gait_tracking_gate=True)
+    assert R.gait_contact(s, P).tolist() == [2.0, 2.0] and R.swing_clearance(s, P).tolist() == [1.0, 1.0]
+    in_place = math.exp(-(0.5**2) / P.sigma_v**2)  # exp(-1)
+    torch.testing.assert_close(R.gait_contact(s, gated), torch.tensor([2.0, 2.0 * in_place]))
+    torch.testing.assert_close(R.swing_clearance(s, gated), torch.tensor([1.0, in_place]))
+
+
 def test_lowest_sole_height_is_the_lowest_tilted_sole_corner():
     # random foot orientations: the formula against the corners (+-a, +-b, 0) rotated explicitly
     gen = torch.Generator().manual_seed(0)

@@ -389,6 +389,7 @@ def test_widen_mlp_starts_the_seeing_teacher_from_the_blind_walk(tmp_path):
     b = torch.load(blind, weights_only=True)["actor_state_dict"]["mlp.0.weight"]
     w = ckpt["actor_state_dict"]["mlp.0.weight"]
     assert torch.equal(w[:, : b.shape[1]], b) and w.shape[1] == b.shape[1] + 3 * 21 * 21
+    assert ckpt["learning_rate"] == torch.load(blind, weights_only=True)["learning_rate"]  # not the initial 1e-3
     d = str(tmp_path / "run")
     train.main(["--task", "g1_mlp_scan", "--checkpoint", out, "--num_envs", "2", "--max_iterations", "1",
                 "--terrain", "flat", "--log_dir", d, "--device", "cpu"])

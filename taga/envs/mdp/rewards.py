@@ -61,6 +61,12 @@ class RewardParams:
     """Swing clearance (baseline term): measure a foot's height at the lowest point of its sole (toe or heel,
     from the foot's tilt) instead of at its sole site, so a foot that lifts its heel and drags its toe earns
     nothing."""
+    gait_tracking_gate: bool = False
+    """Gait clock (baseline terms): multiply gait_contact and swing_clearance by the linear-velocity tracking kernel
+    exp(-|v_xy - c_xy|^2 / sigma_v^2), so the clock pays a step only in proportion to how well the robot moves as
+    commanded. Without it, stepping in place earns the clock's terms in full (about 70 % of g1_taga's reward per
+    second), and on the terrain grid PPO turned a walk that fell into stepping in place that did not
+    (docs/results.md 2o)."""
     sole_half_length: float = 0.085
     """Distance from the G1 sole site to its toe and heel spheres along the foot [m] (URDF: 0.12 and -0.05 m
     about the site's 0.035)."""
@@ -280,7 +286,12 @@ REWARD_TABLE: dict[str, RewardTerm] = {
 def gait_contact(s: MdpState, p: RewardParams) -> torch.Tensor:
     """Number of feet (0-2) whose contact matches the gait clock's schedule: stance while phase < stance_fraction."""
     scheduled = s.gait_phase < p.stance_fraction
-    return (s.foot_contact == scheduled).float().sum(-1)
+    return _gait_gate((s.foot_contact == scheduled).float().sum(-1), s, p)
+
+
+def _gait_gate(term: torch.Tensor, s: MdpState, p: RewardParams) -> torch.Tensor:
+    """``term`` times the linear-velocity tracking kernel when ``gait_tracking_gate`` is on."""
+    return term * track_lin_vel(s, p) if p.gait_tracking_gate else term
 
 
 def swing_height(s: MdpState, p: RewardParams) -> torch.Tensor:
@@ -303,7 +314,7 @@ def swing_clearance(s: MdpState, p: RewardParams) -> torch.Tensor:
     ``clearance_at_lowest_point`` the height is the lowest sole corner's (``lowest_sole_height``)."""
     swing = (s.gait_phase >= p.stance_fraction).float()
     height = lowest_sole_height(s, p) if p.clearance_at_lowest_point else s.foot_height
-    return (swing * (height / p.swing_height).clamp(0.0, 1.0)).sum(-1)
+    return _gait_gate((swing * (height / p.swing_height).clamp(0.0, 1.0)).sum(-1), s, p)
 
 
 BASELINE_TERMS: dict[str, Term] = {
