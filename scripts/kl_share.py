@@ -140,7 +140,7 @@ def kl_shares(checkpoint: str, num_envs: int = 64, steps: int = 48, seed: int = 
         g["share"] = g["kl"] / total if total > 0 else 0.0
     perm = torch.randperm(batch.shape[0], generator=torch.Generator().manual_seed(seed))
     inputs = {}
-    for key in actor.active_obs_groups:
+    for key in getattr(actor, "active_obs_groups", None) or actor.obs_groups:  # TagaActor, or rsl-rl's MLP
         shuffled = batch.clone()
         shuffled[key] = batch[key][perm]
         with torch.no_grad():
@@ -171,7 +171,7 @@ def _critic_inputs(critic, batch, perm: torch.Tensor) -> dict[str, float]:
 
 def _moved_gaze(actor, batch, mu0: torch.Tensor, std0: torch.Tensor, scan_cfg) -> list[dict]:
     """The fourth table (module docstring); empty without a learned gaze."""
-    if not actor.gaze_learnable:
+    if not getattr(actor, "gaze_learnable", False):
         return []
     net = actor.net
     depth = batch[actor.cfg.depth_group] if actor.cfg.uses_depth else None
