@@ -237,6 +237,22 @@ def test_curriculum_counts_progress_along_the_heading_not_a_walk_beside_the_terr
     assert walked.tolist() == pytest.approx([4.5, 4.5, 4.5], abs=1e-3)
 
 
+def test_heading_error_is_the_yaw_off_the_tiles_heading_and_ends_an_episode_when_asked():
+    from taga.envs.mdp.terminations import off_course
+
+    env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
+    h = env.target_heading.clone()
+    for i, off in enumerate((0.3, -2.0)):
+        yaw = float(h[i]) + off
+        env.np_qpos[i, 3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    env.batch.forward()
+    s = env._build_state(advance=False)
+    assert s.heading_error.tolist() == pytest.approx([0.3, -2.0], abs=1e-4)
+    assert not off_course(s, env.cfg.terminations).any()  # off by default
+    env.cfg.terminations.max_heading_error = 1.0
+    assert off_course(s, env.cfg.terminations).tolist() == [False, True]
+
+
 def test_curriculum_promotes_walkers_and_demotes_stragglers():
     env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
     assert env.terrain.curriculum and env.terrain.num_rows == 10

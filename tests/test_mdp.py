@@ -247,6 +247,16 @@ def test_swing_clearance_pays_scheduled_swing_feet_up_to_the_target():
     assert torch.allclose(R.swing_clearance(s, P), torch.tensor([0.04 / 0.08, 1.0]))
 
 
+def test_off_course_ends_an_episode_turned_away_from_its_heading_only_when_asked():
+    err = torch.tensor([0.0, 1.0, -1.2, 3.0])
+    s = make_state(B=4, heading_error=err)
+    assert not T.off_course(s, TP).any()  # off by default (the paper's terminations)
+    on = T.TerminationParams(max_heading_error=math.radians(60.0))
+    assert T.off_course(s, on).tolist() == [False, False, True, True]
+    assert not T.off_course(make_state(B=4), on).any()  # a state without a heading error
+    assert "off_course" in T.TERMINATION_TABLE and "off_course" not in T.TIME_OUT_TERMS  # a failure, not bootstrapped
+
+
 def test_gait_tracking_gate_pays_the_clock_only_as_the_robot_moves_as_commanded():
     # both envs step perfectly (right foot in swing at the target height, left in stance); env 0 moves at its
     # command, env 1 steps in place under a 0.5 m/s command

@@ -361,6 +361,7 @@ class G1TagaEnv(VecEnv):
             penetration=pen, penetration_speed=d["pts_speed"],
             q0=self.q0, q_limits=self.q_limits, dq_max=self.dq_max, tau_max=self.tau_max,
             episode_time=self.episode_length_buf.float() * self.dt,
+            heading_error=self._heading_error(d["pelvis_quat"]),
         )
         self._pelvis_quat, self._pelvis_pos = d["pelvis_quat"], pelvis_pos
         # AMP root height: above the surface the feet stand on (held in flight), not the terrain under the
@@ -548,6 +549,12 @@ class G1TagaEnv(VecEnv):
         commands[ids] = cmd
         self.commands = commands
         self._standing[ids] = stand
+
+    def _heading_error(self, pelvis_quat: torch.Tensor) -> torch.Tensor:
+        """(B,) wrap(yaw - target heading) on terrain that steers, zeros elsewhere."""
+        if not self.terrain.steer:
+            return torch.zeros(self.num_envs, device=self.device)
+        return wrap_to_pi(yaw_from_quat(pelvis_quat) - self.target_heading)
 
     def _update_commands(self) -> None:
         """Heading control: the next yaw-rate command steers toward the tile's heading (a new commands tensor)."""

@@ -7,6 +7,8 @@ built by hand. All tensors have the env batch B as their first dimension.
 
 from __future__ import annotations
 
+from typing import Optional
+
 from dataclasses import dataclass, fields
 
 import torch
@@ -94,6 +96,9 @@ class MdpState:
     # Episode
     episode_time: torch.Tensor
     """(B,) time since the episode began [s]."""
+    heading_error: Optional[torch.Tensor] = None
+    """(B,) wrap(yaw - the tile's heading) of the pelvis on terrain that steers, 0 elsewhere [rad] (the env always
+    sets it; None in a state built without it, where ``off_course`` never ends an episode)."""
 
     @property
     def num_envs(self) -> int:

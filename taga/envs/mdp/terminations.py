@@ -7,7 +7,7 @@ them in the paper's order; ``time_out`` and ``out_of_terrain`` are reported to P
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import torch
 
@@ -32,6 +32,11 @@ class TerminationParams:
     """A foot is in contact above this force [N] (for the hip-acceleration check)."""
     max_hip_acc: float = 225.0
     """Hip-pitch link acceleration while its foot is in contact that ends the episode [m/s^2]."""
+    max_heading_error: Optional[float] = None
+    """Ours, not in the paper; None: off. |yaw - the tile's heading| above which the episode ends as a failure
+    (``off_course``) [rad]: a robot that turns away from its obstacle course has not crossed it. Without it PPO
+    bought survival on the grid by turning off the lane (docs/results.md 2o: after 700 iterations the seeing MLP
+    teacher ended its episodes 83 deg off its heading, median, 2.7 m to the left of its lane)."""
 
 
 Cond = Callable[[MdpState, TerminationParams], torch.Tensor]
@@ -58,6 +63,12 @@ def low_height(s: MdpState, p: TerminationParams) -> torch.Tensor:
     return (s.root_height_origin < p.min_root_height_origin) | (s.root_height_terrain < p.min_root_clearance)
 
 
+def off_course(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    if p.max_heading_error is None or s.heading_error is None:
+        return torch.zeros(s.num_envs, dtype=torch.bool, device=s.command.device)
+    return s.heading_error.abs() > p.max_heading_error
+
+
 def hip_impact(s: MdpState, p: TerminationParams) -> torch.Tensor:
     in_contact = s.foot_force.norm(dim=-1) > p.foot_contact_force
     return (in_contact & (s.hip_pitch_acc > p.max_hip_acc)).any(dim=-1)
@@ -70,6 +81,7 @@ TERMINATION_TABLE: dict[str, Cond] = {
     "bad_orientation": bad_orientation,
     "low_height": low_height,
     "hip_impact": hip_impact,
+    "off_course": off_course,
 }
 TIME_OUT_TERMS = ("time_out", "out_of_terrain")
 """Truncations, not failures (paper item 1: timeout and terrain boundary): PPO bootstraps them."""
