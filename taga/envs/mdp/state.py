@@ -7,9 +7,8 @@ built by hand. All tensors have the env batch B as their first dimension.
 
 from __future__ import annotations
 
-from typing import Optional
-
 from dataclasses import dataclass, fields
+from typing import Optional
 
 import torch
 

@@ -1,7 +1,8 @@
 """Termination conditions of the paper's Appendix C.3, one small function each.
 
 Each maps ``(state: MdpState, p: TerminationParams) -> BoolTensor[B]``. ``TERMINATION_TABLE`` lists
-them in the paper's order; ``time_out`` and ``out_of_terrain`` are reported to PPO as time-outs (bootstrapped).
+them in the paper's order, then ``off_course`` (ours, off unless ``max_heading_error`` is set); ``time_out`` and
+``out_of_terrain`` are reported to PPO as time-outs (bootstrapped).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from taga.envs.mdp.state import MdpState
 
 @dataclass(kw_only=True)
 class TerminationParams:
-    """Thresholds of Appendix C.3 (all given by the paper)."""
+    """Thresholds of Appendix C.3 (all given by the paper but ``max_heading_error``, ours and off by default)."""
 
     episode_length_s: float = 20.0
     """Maximum episode length [s]."""
