@@ -401,3 +401,11 @@ def test_widen_mlp_starts_the_seeing_teacher_from_the_blind_walk(tmp_path):
     dt.check_compatible(teacher.env, get_task("g1_taga").env, teacher.train["obs_groups"]["actor"], obs)
     with pytest.raises(SystemExit, match="g1_mlp"):
         wm.main(["--blind", out, "--out", str(tmp_path / "again.pt")])
+
+
+def test_lane_probe_reports_each_envs_first_episode(run_dir):
+    lp = load_script("lane_probe")
+    r = lp.lane_probe(os.path.join(run_dir, "model_0.pt"), envs=3, steps=5)
+    assert set(r) == {"ended", "heading_error", "mean_abs_heading_error", "lateral", "progress"}
+    assert all(v.shape == (3,) for v in r.values())
+    assert bool((r["heading_error"].abs() <= torch.pi).all())
