@@ -217,6 +217,16 @@ def _apply_walking_recipe(env: EnvCfg) -> None:
     env.rewards.sigma_omega = G1_MLP_SIGMA_OMEGA
 
 
+def _mlp_net(class_name: str) -> dict:
+    """A new dict of the MLP tasks' actor / critic network (g1_mlp, g1_mlp_scan)."""
+    return {"class_name": class_name, "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}
+
+
+def _plain_ppo() -> dict:
+    """New TagaPPO kwargs with its TAGA objectives off: PPO with the KL schedule choice and the KL trace in the logs."""
+    return {"amp_cfg": None, "cmoe_cfg": None, "roi_loss_coef": 0.0}
+
+
 def g1_mlp(stage: int = 1, paper: bool = False) -> TaskCfg:
     """The foundation's baseline: rsl-rl MLP actor (proprio + gait clock: blind) and MLP critic (proprio +
     privileged), plain PPO, on flat ground by default (``--terrain grid`` puts it on the curriculum grid).
@@ -230,14 +240,12 @@ def g1_mlp(stage: int = 1, paper: bool = False) -> TaskCfg:
     env.observations.height_scan = False  # blind: nothing reads the scan (it still runs on non-level terrain)
     if not paper:
         _apply_walking_recipe(env)
-    mlp = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": [256, 128, 128], "activation": "elu", "obs_normalization": True}
+    mlp = _mlp_net("rsl_rl.models:MLPModel")
     actor = {**mlp, "distribution_cfg": _distribution(ppo)}
     critic = dict(mlp)
     clock = [] if paper else ["gait"]
     groups = {"actor": ["proprio", *clock], "critic": ["proprio", *clock, "privileged"]}
-    # TagaPPO with its TAGA objectives off is PPO with the KL schedule choice and the KL trace in the logs
-    plain = {"amp_cfg": None, "cmoe_cfg": None, "roi_loss_coef": 0.0}
-    train = _train_dict(ppo, stage, actor, critic, "taga.algorithms.taga_ppo:TagaPPO", plain, groups)
+    train = _train_dict(ppo, stage, actor, critic, "taga.algorithms.taga_ppo:TagaPPO", _plain_ppo(), groups)
     return TaskCfg(name="g1_mlp", env=env, train=train, variant="mlp", ppo=ppo,
                    cpu_num_envs=G1_MLP_CPU_NUM_ENVS, cpu_iterations=G1_MLP_CPU_ITERATIONS)
 
@@ -273,14 +281,12 @@ def g1_mlp_scan(stage: int = 1, paper: bool = False) -> TaskCfg:
     env = _terrain_env(stage, paper)
     env.observations.depth = False
     env.observations.amp = False
-    mlp = {"class_name": "taga.modules.scan_mlp:ScanMLPModel", "hidden_dims": [256, 128, 128], "activation": "elu",
-           "obs_normalization": True}
+    mlp = _mlp_net("taga.modules.scan_mlp:ScanMLPModel")
     actor = {**mlp, "distribution_cfg": _distribution(ppo)}
     clock = [] if paper else ["gait"]
     # height_scan last: the blind baseline's inputs are a prefix, so widen_mlp.py can copy its weights
     groups = {"actor": ["proprio", *clock, "height_scan"], "critic": ["proprio", *clock, "privileged", "height_scan"]}
-    plain = {"amp_cfg": None, "cmoe_cfg": None, "roi_loss_coef": 0.0}
-    train = _train_dict(ppo, stage, actor, dict(mlp), "taga.algorithms.taga_ppo:TagaPPO", plain, groups)
+    train = _train_dict(ppo, stage, actor, dict(mlp), "taga.algorithms.taga_ppo:TagaPPO", _plain_ppo(), groups)
     return TaskCfg(name="g1_mlp_scan", env=env, train=train, variant="mlp_scan", ppo=ppo,
                    cpu_num_envs=G1_MLP_CPU_NUM_ENVS, cpu_iterations=G1_MLP_CPU_ITERATIONS)
 
