@@ -253,6 +253,36 @@ def test_heading_error_is_the_yaw_off_the_tiles_heading_and_ends_an_episode_when
     assert off_course(s, env.cfg.terminations).tolist() == [False, True]
 
 
+def test_stall_window_compares_each_windows_progress_with_the_commanded_distance():
+    env = make_env("g1_mlp", 4, seed=0, terrain__kind="grid")
+    env.cfg.terminations.stall_window_s = 1.0  # 50 policy steps; 0.25 x 0.5 m/s x 1 s = 0.125 m required
+    h = env.target_heading
+    along = torch.stack([torch.cos(h), torch.sin(h)], dim=-1)
+    env.commands = torch.tensor([[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    env.sim_steps = torch.tensor([50, 50, 50, 49])
+    xy = env.spawn_pos[:, :2] + along * torch.tensor([0.05, 0.2, 0.0, 0.0])[:, None]
+    assert env._stalled(xy).tolist() == [True, False, False, False]  # short / enough / standing / mid-window
+    assert env.stall_ref.tolist() == pytest.approx([0.05, 0.2, 0.0, 0.0], abs=1e-5)
+    env.sim_steps = torch.tensor([100, 100, 100, 99])
+    xy = env.spawn_pos[:, :2] + along * torch.tensor([0.15, 0.3, 0.0, 0.0])[:, None]
+    assert env._stalled(xy).tolist() == [True, True, False, False]  # this window: 0.10 and 0.10 m of 0.125
+    env.cfg.terminations.stall_window_s = None
+    assert env._stalled(xy) is None
+
+
+def test_a_robot_standing_under_a_forward_command_ends_as_stalled_when_asked():
+    env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
+    env.cfg.terminations.stall_window_s = 0.2  # 10 policy steps
+    env.set_commands(torch.tensor([[0.5, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    zero = torch.zeros(2, env.num_actions)
+    for _ in range(9):
+        assert not env.step(zero)[2].any()
+    _, _, dones, extras = env.step(zero)
+    assert dones.tolist() == [1, 0] and not extras["time_outs"].any()  # a failure, not bootstrapped
+    assert env.sim_steps.tolist() == [0, 10] and env.stall_ref[0] == 0.0  # env 0 reset, a new window
+    assert float(env.stall_ref[1]) == pytest.approx(float(env._progress(env._pelvis_pos[:, :2])[1]), abs=1e-6)
+
+
 def test_curriculum_promotes_walkers_and_demotes_stragglers():
     env = make_env("g1_mlp", 2, seed=0, terrain__kind="grid")
     assert env.terrain.curriculum and env.terrain.num_rows == 10

@@ -257,6 +257,16 @@ def test_off_course_ends_an_episode_turned_away_from_its_heading_only_when_asked
     assert "off_course" in T.TERMINATION_TABLE and "off_course" not in T.TIME_OUT_TERMS  # a failure, not bootstrapped
 
 
+def test_stalled_ends_an_episode_only_when_the_window_is_on():
+    flags = torch.tensor([True, False])
+    s = make_state(B=2, stalled=flags)
+    assert not T.stalled(s, TP).any()  # off by default (the paper's terminations)
+    on = T.TerminationParams(stall_window_s=4.0)
+    assert T.stalled(s, on).tolist() == [True, False]
+    assert not T.stalled(make_state(B=2), on).any()  # a state built without the window
+    assert "stalled" in T.TERMINATION_TABLE and "stalled" not in T.TIME_OUT_TERMS
+
+
 def test_gait_tracking_gate_pays_the_clock_only_as_the_robot_moves_as_commanded():
     # both envs step perfectly (right foot in swing at the target height, left in stance); env 0 moves at its
     # command, env 1 steps in place under a 0.5 m/s command

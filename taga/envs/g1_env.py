@@ -173,6 +173,8 @@ class G1TagaEnv(VecEnv):
         self.scan_buf = self._scan_held.to(dev)
         self.depth_clock = torch.zeros(B, device=dev)
         self.spawn_pos = z(B, 3)
+        self.stall_ref = z(B)
+        """(B,) progress at the start of the running stall window (TerminationParams.stall_window_s) [m]."""
         self.tile_origin_height = z(B)
         self._term_scale = torch.tensor([self.weights[k] * self.dt for k in self.active_terms], device=dev)
         """(T,) weight x dt of each active reward term, in active_terms order."""
@@ -362,6 +364,7 @@ class G1TagaEnv(VecEnv):
             q0=self.q0, q_limits=self.q_limits, dq_max=self.dq_max, tau_max=self.tau_max,
             episode_time=self.episode_length_buf.float() * self.dt,
             heading_error=self._heading_error(d["pelvis_quat"]),
+            stalled=self._stalled(pelvis_pos[:, :2]) if advance else None,
         )
         self._pelvis_quat, self._pelvis_pos = d["pelvis_quat"], pelvis_pos
         # AMP root height: above the surface the feet stand on (held in flight), not the terrain under the
@@ -581,15 +584,40 @@ class G1TagaEnv(VecEnv):
         """(distance walked, |commanded planar velocity| x episode duration) [m] of the ``ids`` envs' running
         episodes: what the curriculum rule compares. Walked is the progress along the tile's heading where the
         terrain steers and ``TerrainCfg.progress_along_heading``, else the planar distance from the spawn point."""
-        delta = self._pelvis_pos[ids, :2] - self.spawn_pos[ids, :2]
-        if self.terrain.steer and self.cfg.terrain.progress_along_heading:
-            h = self.target_heading[ids]
-            walked = (delta[:, 0] * torch.cos(h) + delta[:, 1] * torch.sin(h)).clamp(min=0.0)
-        else:
-            walked = delta.norm(dim=-1)
+        walked = self._progress(self._pelvis_pos[ids, :2], ids)
+        if self._along_heading:
+            walked = walked.clamp(min=0.0)
         # sim_steps, not episode_length_buf: rsl-rl randomises the latter at every learn() (init_at_random_ep_len)
         commanded = self.commands[ids, :2].norm(dim=-1) * self.sim_steps[ids].float() * self.dt
         return walked, commanded
+
+    @property
+    def _along_heading(self) -> bool:
+        return bool(self.terrain.steer and self.cfg.terrain.progress_along_heading)
+
+    def _progress(self, xy: torch.Tensor, ids: torch.Tensor | slice = slice(None)) -> torch.Tensor:
+        """Signed progress along the tile's heading of the planar positions ``xy`` of the ``ids`` envs from their
+        spawn points where the terrain steers and ``TerrainCfg.progress_along_heading``, else the planar
+        distance from them [m]."""
+        delta = xy - self.spawn_pos[ids, :2]
+        if self._along_heading:
+            h = self.target_heading[ids]
+            return delta[:, 0] * torch.cos(h) + delta[:, 1] * torch.sin(h)
+        return delta.norm(dim=-1)
+
+    def _stalled(self, pelvis_xy: torch.Tensor) -> torch.Tensor | None:
+        """(B,) envs closing a stall window short of its required progress (``TerminationParams.stall_window_s``);
+        moves each closing env's reference to its current progress. None when the window is off."""
+        p = self.cfg.terminations
+        if p.stall_window_s is None:
+            return None
+        window = max(1, round(p.stall_window_s / self.dt))
+        progress = self._progress(pelvis_xy)
+        closing = (self.sim_steps > 0) & (self.sim_steps % window == 0)
+        speed = self.commands[:, 0].clamp(min=0.0) if self._along_heading else self.commands[:, :2].norm(dim=-1)
+        short = progress - self.stall_ref < p.stall_min_progress * speed * (window * self.dt)
+        self.stall_ref = torch.where(closing, progress, self.stall_ref)
+        return closing & short & (speed >= p.stall_min_command)
 
     def _curriculum(self, ids: torch.Tensor) -> None:
         t = self.terrain
@@ -625,6 +653,7 @@ class G1TagaEnv(VecEnv):
 
         self.episode_length_buf[ids] = 0
         self.sim_steps[ids] = 0
+        self.stall_ref[ids] = 0.0
         self.actions[ids] = 0.0
         self.prev_actions[ids] = 0.0
         self.air_time[ids] = 0.0
@@ -839,11 +868,11 @@ class G1TagaEnv(VecEnv):
     _EPISODE_TENSORS = (
         "episode_length_buf", "sim_steps", "actions", "prev_actions", "commands", "target_heading", "proprio_hist",
         "air_time", "contact_time", "last_air_time", "last_contact_time", "last_contact", "depth_clock", "spawn_pos",
-        "tile_origin_height", "_standing", "_fresh", "gait_phase", "gait_log",
+        "tile_origin_height", "_standing", "_fresh", "gait_phase", "gait_log", "stall_ref",
     )  # fmt: skip
     """Per-env tensors that carry a running episode from one step to the next (restored by assignment)."""
 
-    _LATER_EPISODE_TENSORS = ("gait_log",)
+    _LATER_EPISODE_TENSORS = ("gait_log", "stall_ref")
     """Episode tensors added after STATE_FORMAT 1 checkpoints were shipped: loading one without them zeroes them."""
 
     _BUILD_OUTPUTS = ("_pelvis_quat", "_pelvis_pos", "_pelvis_lin_vel_w", "_pelvis_ang_vel_w", "_amp_root_height")
@@ -899,7 +928,7 @@ class G1TagaEnv(VecEnv):
         ep["obs"] = {k: cpu(v) for k, v in self._obs.items() if self._obs_alias(k, v) is None}
         ep["obs_aliases"] = sorted(k for k, v in self._obs.items() if self._obs_alias(k, v) is not None)
         ep["mdp_state"] = {f.name: cpu(getattr(self._state, f.name)) for f in dataclasses.fields(self._state)
-                           if f.name not in self._MDP_CONSTANTS}
+                           if f.name not in self._MDP_CONSTANTS and getattr(self._state, f.name) is not None}
         ep["build_outputs"] = {name: cpu(getattr(self, name)) for name in self._BUILD_OUTPUTS if hasattr(self, name)}
         state["episodes"] = ep
         return state
@@ -1037,7 +1066,8 @@ class G1TagaEnv(VecEnv):
             obs[k] = self._OBS_ALIASES[k][1](self)
         self._obs = TensorDict(obs, batch_size=[self.num_envs], device=dev)
         fields = {f.name for f in dataclasses.fields(MdpState)} - set(self._MDP_CONSTANTS)
-        if set(ep["mdp_state"]) == fields:
+        required = {f.name for f in dataclasses.fields(MdpState) if f.default is dataclasses.MISSING} - set(self._MDP_CONSTANTS)
+        if required <= set(ep["mdp_state"]) <= fields:  # the optional fields (None by default) are saved when set
             consts = {name: getattr(self, name) for name in self._MDP_CONSTANTS}
             self._state = MdpState(**{k: v.to(dev) for k, v in ep["mdp_state"].items()}, **consts)
         else:

@@ -98,6 +98,9 @@ class MdpState:
     heading_error: Optional[torch.Tensor] = None
     """(B,) wrap(yaw - the tile's heading) of the pelvis on terrain that steers, 0 elsewhere [rad] (the env always
     sets it; None in a state built without it, where ``off_course`` never ends an episode)."""
+    stalled: Optional[torch.Tensor] = None
+    """(B,) bool: this step closes a stall window (``TerminationParams.stall_window_s``) over which the env walked
+    less than required (the env sets it when the window is on; None otherwise, where ``stalled`` never fires)."""
 
     @property
     def num_envs(self) -> int:

@@ -1,7 +1,7 @@
 """Termination conditions of the paper's Appendix C.3, one small function each.
 
 Each maps ``(state: MdpState, p: TerminationParams) -> BoolTensor[B]``. ``TERMINATION_TABLE`` lists
-them in the paper's order, then ``off_course`` (ours, off unless ``max_heading_error`` is set); ``time_out`` and
+them in the paper's order, then ``off_course`` and ``stalled`` (ours, off unless ``max_heading_error`` / ``stall_window_s`` is set); ``time_out`` and
 ``out_of_terrain`` are reported to PPO as time-outs (bootstrapped).
 """
 
@@ -38,6 +38,16 @@ class TerminationParams:
     (``off_course``) [rad]: a robot that turns away from its obstacle course has not crossed it. Without it PPO
     bought survival on the grid by turning off the lane (docs/results.md 2o: after 700 iterations the seeing MLP
     teacher ended its episodes 83 deg off its heading, median, 2.7 m to the left of its lane)."""
+    stall_window_s: Optional[float] = None
+    """Ours, not in the paper; None: off. Every this many seconds of an episode the env compares the progress
+    made over the window with ``stall_min_progress`` x the commanded distance; short of it the episode ends as a
+    failure (``stalled``) [s]. Without it the seeing teacher learned to stop before a pit edge and step in place
+    there, or back away, rather than risk the crossing (docs/results.md 2p)."""
+    stall_min_progress: float = 0.25
+    """Share of the window's commanded distance (forward command x window) that must be walked along the heading
+    (the planar distance from the spawn point on terrain that does not steer) for the episode to go on."""
+    stall_min_command: float = 0.2
+    """Forward commands below this [m/s] (standing ones included) are never stalled."""
 
 
 Cond = Callable[[MdpState, TerminationParams], torch.Tensor]
@@ -70,6 +80,12 @@ def off_course(s: MdpState, p: TerminationParams) -> torch.Tensor:
     return s.heading_error.abs() > p.max_heading_error
 
 
+def stalled(s: MdpState, p: TerminationParams) -> torch.Tensor:
+    if p.stall_window_s is None or s.stalled is None:
+        return torch.zeros(s.num_envs, dtype=torch.bool, device=s.command.device)
+    return s.stalled
+
+
 def hip_impact(s: MdpState, p: TerminationParams) -> torch.Tensor:
     in_contact = s.foot_force.norm(dim=-1) > p.foot_contact_force
     return (in_contact & (s.hip_pitch_acc > p.max_hip_acc)).any(dim=-1)
@@ -83,6 +99,7 @@ TERMINATION_TABLE: dict[str, Cond] = {
     "low_height": low_height,
     "hip_impact": hip_impact,
     "off_course": off_course,
+    "stalled": stalled,
 }
 TIME_OUT_TERMS = ("time_out", "out_of_terrain")
 """Truncations, not failures (paper item 1: timeout and terrain boundary): PPO bootstraps them."""
