@@ -1,13 +1,15 @@
 """Where a policy fails on one curriculum level: per terrain type, how far its first episodes get and what ends them.
 
     python scripts/level_probe.py --checkpoint logs/g1_taga/<run>/model_1400.pt [--level 0] [--num_envs 40]
-        [--command_vx 0.5] [--seconds 20]
+        [--command_vx 0.5] [--seconds 20] [--train-terminations]
 
 Every env starts on the training grid (the checkpoint's task, clean conditions: no observation noise,
 randomisation, pushes or terrain perturbations) at ``--level``, on a column drawn at random, with the fixed
 command (v_x, 0, 0); the deterministic policy runs until each env's first episode ends. Per terrain type: the
 envs, the share that lasted ``--seconds`` (time-out), the mean and range of the planar distance walked from the
-spawn point, and the share of episodes each termination ended (several can fire on one step). The curriculum
+spawn point, the mean time spent in the half metre before the course begins (``dwell_s``: the spawn pad's far
+edge, where every pit starts), how far the env ended behind the farthest point it reached (``retreat_m``), and the
+share of episodes each termination ended (several can fire on one step). The curriculum
 promotes an env that walked more than half a tile (4 m) and demotes one that walked less than half its
 commanded distance (terrains.update_levels), so the table says which types hold a policy back.
 """
@@ -25,16 +27,25 @@ import torch  # noqa: E402
 from evaluate import load_policy  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.envs.mdp.terminations import TERMINATION_TABLE  # noqa: E402
+from taga.tasks import apply_setting  # noqa: E402
+from terrains.sub_terrains import SubTerrainCfg  # noqa: E402
 
 
-def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0) -> list[dict]:
+def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
+          train_terminations: bool = False) -> list[dict]:
     factory, policy = load_policy(checkpoint)
     task = factory()
+    if train_terminations:  # the run's own termination settings (its off_course / stalled windows)
+        meta = (torch.load(checkpoint, weights_only=True, map_location="cpu").get("infos") or {}).get("meta", {})
+        for setting in meta.get("settings", []):
+            if setting.startswith("env.terminations."):
+                apply_setting(task, setting)
     task.env.terrain.kind = "grid"
     task.env.terrain.curriculum = True
     task.env.terrain.max_init_level = 0
     task.env.terminations.episode_length_s = seconds
     env = G1TagaEnv(task.env, num_envs=num_envs, seed=seed)
+    edge = SubTerrainCfg().spawn_pad_length / 2  # from the spawn point to the course's start
     ended: dict[str, torch.Tensor] = {}
     original = env._log_episodes
 
@@ -56,6 +67,8 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
         levels = env.levels.cpu().clone()
         obs = env.get_observations()
         walked = torch.zeros(num_envs)
+        farthest = torch.zeros(num_envs)
+        dwell = torch.zeros(num_envs)
         timed_out = torch.zeros(num_envs, dtype=torch.bool)
         with torch.inference_mode():
             for _ in range(env.max_episode_length + 1):
@@ -63,6 +76,8 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                 obs, _, dones, extras = env.step(policy(obs))
                 done = dones.cpu() > 0
                 walked = torch.where(first, before, walked)
+                farthest = torch.where(first, torch.maximum(farthest, before), farthest)
+                dwell += (first & (before >= edge - 0.5) & (before < edge)).float() * env.dt
                 timed_out |= first & done & extras["time_outs"].cpu().bool()
                 first &= ~done
                 if not first.any():
@@ -77,7 +92,8 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
         w = walked[sel]
         row = {"type": name, "level": int(levels[sel][0]), "envs": int(sel.sum()),
                "lasted": float(timed_out[sel].float().mean()), "walked_mean": float(w.mean()),
-               "walked_min": float(w.min()), "walked_max": float(w.max())}
+               "walked_min": float(w.min()), "walked_max": float(w.max()),
+               "dwell_s": float(dwell[sel].mean()), "retreat_m": float((farthest - walked)[sel].mean())}
         for k in TERMINATION_TABLE:
             if k != "time_out":
                 row[k] = float(ended.get(k, torch.zeros(num_envs, dtype=torch.bool))[sel].float().mean())
@@ -93,8 +109,10 @@ def main(argv=None) -> None:
     p.add_argument("--command_vx", type=float, default=0.5)
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train-terminations", dest="train_terminations", action="store_true",
+                   help="apply the checkpoint's own env.terminations settings (e.g. off_course, stalled)")
     a = p.parse_args(argv)
-    rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed)
+    rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed, a.train_terminations)
     keys = list(rows[0])
     print(" | ".join(keys))
     for r in rows:

@@ -252,12 +252,16 @@ mean of the ranks' means, the Sinkhorn column logsumexp over all rows vs over th
 differ in the last bits: measured, losses agree to ~1e-7 relative, normalisers to ~1e-6, Adam moments to ~1e-5
 of their largest entry, and all but a few parameter entries to <= 1e-6."""
 NOISE_SHARE = 1e-3
-NOISE_ENTRIES = 2
+NOISE_ENTRIES = 8
 """A parameter tensor may have up to max(NOISE_SHARE of its entries, NOISE_ENTRIES) entries beyond (b)'s tolerance,
 each within the largest move the update's Adam steps can make (``step_bound``). The entries allowed for small
 tensors are for those whose gradient is itself rounding noise: with the point features' x, y relative to the
 crop's centre, f_roi's last bias gets no gradient over flat ground but the two summation orders' last bits, and
-Adam turns any such gradient into a step of order lr (measured: its 2 entries differ by 2e-6)."""
+Adam turns any such gradient into a step of order lr (measured: its 2 entries differ by 2e-6; with the sole capsules'
+rollouts, 5 of f_roi's last weight's 128 entries by up to 1.7e-6, and one Adam first moment by 2.6e-12 absolute:
+MOMENT_ATOL)."""
+MOMENT_ATOL = 1e-11
+"""Absolute floor of the Adam moments' tolerance (the moments of a layer whose gradient is rounding noise)."""
 """Parameters: the share of a tensor's entries allowed beyond ATOL + RTOL |b| (measured: at most 8 of 123 904).
 Adam's step is lr m / (sqrt(v) + eps), about lr sign(g) for the first steps: an entry whose gradient is at the
 rounding-noise level of the sum it comes from can step differently in the two runs; such entries stay within
@@ -276,7 +280,7 @@ def close(a, b, path: str, tol: dict, param: bool = False) -> list[str]:
         diff = (a - b).abs()
         leaf = path.rsplit(".", 1)[-1]
         if leaf.startswith("exp_avg"):
-            over = diff > RTOL * b.abs().max() + 1e-12
+            over = diff > RTOL * b.abs().max() + MOMENT_ATOL
         else:
             over = diff > ATOL + RTOL * b.abs()
         if param and "normalizer" not in path:

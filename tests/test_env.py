@@ -34,6 +34,43 @@ def test_urdf_comes_from_the_installed_distribution():
     assert path.endswith("g1_29dof_rev_1_0.urdf") and "example-robot-data" in path
 
 
+def _with_probe(cfg: G1RobotCfg) -> tuple[mujoco.MjModel, mujoco.MjData, int]:
+    """The G1 at its keyframe plus a 5 mm probe sphere on a mocap body (terrain collision bits)."""
+    spec = build_g1_spec(cfg)
+    body = spec.worldbody.add_body(name="probe", mocap=True)
+    body.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.005, 0, 0], contype=1, conaffinity=2)
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    return m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")
+
+
+def test_sole_capsules_join_the_urdf_spheres_and_hold_an_edge_under_the_midsole():
+    ms, ds, _ = _with_probe(G1RobotCfg(sole_capsules=False))
+    mc, dc, probe = _with_probe(G1RobotCfg())
+    foot = mujoco.mj_name2id(mc, mujoco.mjtObj.mjOBJ_BODY, "left_ankle_roll_link")
+    spheres = [g for g in range(ms.ngeom) if ms.geom_bodyid[g] == foot and ms.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE]
+    capsules = [g for g in range(mc.ngeom) if mc.geom_bodyid[g] == foot and mc.geom_contype[g]]
+    assert len(spheres) == 4 and len(capsules) == 2
+    assert all(mc.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in capsules)
+    assert mc.geom_size[capsules, 0] == pytest.approx(ms.geom_size[spheres, 0][:2])  # the spheres' radius
+    ends = []
+    for g in capsules:  # each capsule's segment ends, world frame: the heel and the toe sphere of its side
+        axis = dc.geom_xmat[g].reshape(3, 3)[:, 2] * mc.geom_size[g, 1]
+        ends += [dc.geom_xpos[g] - axis, dc.geom_xpos[g] + axis]
+    centres = ds.geom_xpos[spheres]
+    assert max(np.linalg.norm(centres - e, axis=1).min() for e in ends) < 1e-6
+    # a probe touching the sole from below midway between heel and toe: the capsules hold it, the spheres do not
+    mid = dc.geom_xpos[capsules[0]] - [0.0, 0.0, 2 * mc.geom_size[capsules[0], 0]]
+    dist = {}
+    for m, d, gs in ((mc, dc, capsules), (ms, ds, spheres)):
+        d.mocap_pos[0] = mid
+        mujoco.mj_forward(m, d)
+        dist[len(gs)] = min(mujoco.mj_geomDistance(m, d, probe, g, 1.0, None) for g in gs)
+    assert abs(dist[2]) < 1e-3 and dist[4] > 0.05
+
+
 def test_model_has_the_g1_layout(model):
     assert model.nu == 29 and model.nq == 36 and model.nv == 35
     assert model.opt.timestep == 0.005

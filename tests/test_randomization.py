@@ -19,7 +19,7 @@ from taga.envs.randomization import (
     DomainRandomizer, ObservationNoise, damping_ratio_for_restitution, delay_seconds, give_geoms_priority,
     restitution_solref, robot_geom_ids, write_contact,
 )
-from taga.envs.robot import ROBOT_CONTYPE, TERRAIN_CONTYPE, G1RobotCfg, build_g1_spec
+from taga.envs.robot import ROBOT_CONTYPE, SOLE_GEOM_TYPES, TERRAIN_CONTYPE, G1RobotCfg, build_g1_spec
 from taga.envs.scene import build_scene_terrain
 from taga.envs.sensors import height_scan
 
@@ -181,7 +181,7 @@ def _statue(n: int):
     b.reset()
     d = mujoco.MjData(model)
     mujoco.mj_forward(model, d)
-    soles = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_SPHERE)
+    soles = np.flatnonzero(np.isin(model.geom_type, SOLE_GEOM_TYPES))
     b.bind("qpos")[:, 2] -= d.geom_xpos[soles, 2].min() - model.geom_size[soles, 0].max()  # soles on the ground
     return model, b, dr
 

@@ -148,8 +148,10 @@ def test_warp_backend_agrees_with_c_backend(env):
     1.0e-3-2.9e-2 rad, velocities 0.06-1.9 rad/s, foot contact forces 2.5-24 N of ~200 N. The outlier is an
     env whose foot rests on an hfield step edge: there C MuJoCo makes three sphere-hfield contacts where
     mujoco_warp makes one (different contact sets at hfield walls; float32 and a different solver build do
-    the rest). Bounds: every env within a few times the worst measured, the median env within a few times the
-    typical one."""
+    the rest). With the sole capsules (G1RobotCfg.sole_capsules) the joint angles drift further apart,
+    1.6e-2-4.1e-2 rad (median 2.3e-2; the other fields stayed within the bounds below): capsule-plane and
+    capsule-hfield contacts are where the two collision pipelines differ most. Bounds: every env within a few times
+    the worst measured, the median env within a few times the typical one."""
     _init_warp()
     from taga.envs.physics import WarpBackend
 
@@ -181,7 +183,7 @@ def test_warp_backend_agrees_with_c_backend(env):
     assert force > 100.0  # the feet carry the robot's weight: contacts were compared
     assert np.abs(c.numpy("qpos") - qpos0).max() > 1e-2  # the robots moved: these are not the start states
     worst = {"qpos": 0.1, "qvel": 6.0, "xpos": 4e-3, "foot": 60.0}
-    typical = {"qpos": 1e-2, "qvel": 0.5, "xpos": 1e-3, "foot": 25.0}
+    typical = {"qpos": 5e-2, "qvel": 0.5, "xpos": 1e-3, "foot": 25.0}
     for k in err:
         assert err[k].max() < worst[k], (k, err[k])
         assert np.median(err[k]) < typical[k], (k, err[k])

@@ -89,7 +89,14 @@ class G1RobotCfg:
     joint_damping: float = 0.0
     """Passive viscous damping on every actuated joint [N m s / rad] (the PD's kd is separate)."""
     foot_friction: float = 1.0
-    """Sliding friction of the sole spheres (randomised in stage 2)."""
+    """Sliding friction of the sole colliders (randomised in stage 2)."""
+    sole_capsules: bool = True
+    """Join each foot's four URDF sole spheres (heel and toe, each side; 5 mm radius) into two heel-to-toe capsules
+    of the same radius, one per side. On flat ground they touch where the spheres did (a capsule on a plane
+    contacts at both ends). With the spheres alone, an edge under the middle of the sole (a riser, a gap's far
+    edge, a stone's rim) met no collider between heel and toe until the shin's collision hull, 3 cm above the
+    sole, struck it: every such step ended the episode as an illegal knee contact (docs/results.md 2p). Ours, a
+    departure from the URDF (docs/paper_map.md); False: the URDF's spheres."""
     integrator: str = "implicitfast"
     """MuJoCo integrator; implicitfast treats the actuators' velocity gain implicitly (stable PD at 5 ms)."""
     init_height: float = 0.76
@@ -154,6 +161,27 @@ ROBOT_CONTYPE = 2
 TERRAIN_CONTYPE = 1
 
 
+SOLE_GEOM_TYPES = (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE)
+"""Geom types of the sole colliders (the robot's only spheres and capsules)."""
+
+
+def _sole_capsules(spec: mujoco.MjSpec) -> None:
+    """Replace each foot's sole spheres by one heel-to-toe capsule per side (G1RobotCfg.sole_capsules)."""
+    for foot in FOOT_BODIES:
+        body = spec.body(foot)
+        spheres = [g for g in body.geoms if g.type == mujoco.mjtGeom.mjGEOM_SPHERE]
+        if len(spheres) != 4:
+            raise ValueError(f"{foot}: expected the URDF's 4 sole spheres, found {len(spheres)}")
+        radius = float(spheres[0].size[0])
+        for side in (1.0, -1.0):
+            pair = sorted((g for g in spheres if np.sign(g.pos[1]) == side), key=lambda g: g.pos[0])
+            heel, toe = np.array(pair[0].pos, float), np.array(pair[-1].pos, float)
+            body.add_geom(name=f"{foot}_sole_{'left' if side > 0 else 'right'}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                          fromto=np.concatenate([heel, toe]), size=[radius, 0.0, 0.0])
+        for g in spheres:
+            spec.delete(g)
+
+
 def build_g1_spec(cfg: G1RobotCfg | None = None) -> mujoco.MjSpec:
     """The G1 as an MjSpec (no terrain), ready for the env to add terrain and compile."""
     cfg = cfg or G1RobotCfg()
@@ -167,11 +195,13 @@ def build_g1_spec(cfg: G1RobotCfg | None = None) -> mujoco.MjSpec:
     spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     spec.compiler.autolimits = True
 
+    if cfg.sole_capsules:
+        _sole_capsules(spec)
     for geom in spec.geoms:
         geom.contype = ROBOT_CONTYPE
         geom.conaffinity = TERRAIN_CONTYPE
         geom.condim = 3
-        if geom.type == mujoco.mjtGeom.mjGEOM_SPHERE:  # the URDF's sole spheres
+        if geom.type in SOLE_GEOM_TYPES:  # the URDF's sole spheres, or the capsules joining them
             geom.friction[0] = cfg.foot_friction
 
     for name in g1.JOINT_NAMES:
