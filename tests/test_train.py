@@ -122,6 +122,8 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
         assert r["lasted"] == 1.0  # 0.2 s: every first episode ends by its time-out
         assert 0.0 <= r["walked_min"] <= r["walked_mean"] <= r["walked_max"] < 0.5
         assert r["illegal_contact"] == 0.0 and r["low_height"] == 0.0
+        assert r["dwell_s"] == 0.0  # none came within half a metre of the course (walked < 0.5 m)
+        assert 0.0 <= r["retreat_m"] < 0.5
 
 
 def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):

@@ -1,8 +1,8 @@
 """Termination conditions of the paper's Appendix C.3, one small function each.
 
 Each maps ``(state: MdpState, p: TerminationParams) -> BoolTensor[B]``. ``TERMINATION_TABLE`` lists
-them in the paper's order, then ``off_course`` and ``stalled`` (ours, off unless ``max_heading_error`` / ``stall_window_s`` is set); ``time_out`` and
-``out_of_terrain`` are reported to PPO as time-outs (bootstrapped).
+them in the paper's order, then ``off_course`` and ``stalled`` (ours, off unless ``max_heading_error`` /
+``stall_window_s`` is set); ``time_out`` and ``out_of_terrain`` are reported to PPO as time-outs (bootstrapped).
 """
 
 from __future__ import annotations
