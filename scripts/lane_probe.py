@@ -20,7 +20,6 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import torch  # noqa: E402
 
-from taga.common.math import wrap_to_pi, yaw_from_quat  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.runner import TagaRunner  # noqa: E402
 from taga.tasks import apply_setting, task_for_checkpoint  # noqa: E402
@@ -53,7 +52,7 @@ def lane_probe(checkpoint: str, envs: int = 64, steps: int = 500, seed: int = 3)
         for _ in range(steps):
             h = env.target_heading
             d = env._pelvis_pos[:, :2] - env.spawn_pos[:, :2]
-            e = wrap_to_pi(yaw_from_quat(env._pelvis_quat) - h)
+            e = env._heading_error(env._pelvis_quat)
             err = torch.where(alive, e, err)
             lat = torch.where(alive, -d[:, 0] * torch.sin(h) + d[:, 1] * torch.cos(h), lat)
             fwd = torch.where(alive, d[:, 0] * torch.cos(h) + d[:, 1] * torch.sin(h), fwd)
