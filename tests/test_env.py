@@ -290,6 +290,33 @@ def test_heading_error_is_the_yaw_off_the_tiles_heading_and_ends_an_episode_when
     assert off_course(s, env.cfg.terminations).tolist() == [False, True]
 
 
+def test_lane_control_commands_v_y_back_to_the_tiles_centre_line_when_asked():
+    env = make_env("g1_mlp", 4, seed=0, terrain__kind="grid")
+    h = env.target_heading.clone()
+    # lateral offsets (left of the heading positive) 0.2, -0.4 and 1.0 m, each 2 m along; env 3 stands
+    for i, (along, across) in enumerate([(2.0, 0.2), (2.0, -0.4), (2.0, 1.0), (2.0, 0.2)]):
+        c, s = float(torch.cos(h[i])), float(torch.sin(h[i]))
+        env.np_qpos[i, 0] = env.spawn_pos[i, 0].item() + along * c - across * s
+        env.np_qpos[i, 1] = env.spawn_pos[i, 1].item() + along * s + across * c
+    env.batch.forward()
+    env._state = env._build_state(advance=False)
+    assert env._lane_offset().tolist() == pytest.approx([0.2, -0.4, 1.0, 0.2], abs=1e-4)
+    sampled = torch.tensor([[0.5, 0.25, 0.1], [0.5, -0.1, 0.1], [0.5, 0.0, 0.1], [0.0, 0.0, 0.0]])
+    env.commands = sampled.clone()
+    env._standing = torch.tensor([False, False, False, True])
+    env.cfg.commands.heading_control = False
+    env._update_commands()  # off by default: the sampled v_y stays
+    assert torch.equal(env.commands, sampled)
+    env.cfg.commands.lane_gain = 0.5
+    env._update_commands()
+    # -0.5 x offset, clamped to lin_vel_y (+-0.3); the standing env keeps 0; v_x and the yaw rate untouched
+    assert env.commands[:, 1].tolist() == pytest.approx([-0.1, 0.2, -0.3, 0.0], abs=1e-4)
+    assert torch.equal(env.commands[:, [0, 2]], sampled[:, [0, 2]])
+    env.cfg.commands.lane_gain = 0.0  # v_y = 0 on terrain tiles
+    env._update_commands()
+    assert env.commands[:, 1].abs().max() == 0.0
+
+
 def test_stall_window_compares_each_windows_progress_with_the_commanded_distance():
     env = make_env("g1_mlp", 4, seed=0, terrain__kind="grid")
     env.cfg.terminations.stall_window_s = 1.0  # 50 policy steps; 0.25 x 0.5 m/s x 1 s = 0.125 m required

@@ -560,15 +560,26 @@ class G1TagaEnv(VecEnv):
         return wrap_to_pi(yaw_from_quat(pelvis_quat) - self.target_heading)
 
     def _update_commands(self) -> None:
-        """Heading control: the next yaw-rate command steers toward the tile's heading (a new commands tensor)."""
+        """Heading control (the next yaw-rate command steers toward the tile's heading) and, with
+        ``CommandCfg.lane_gain``, lane control (the next v_y steers back to the tile's centre line); a new
+        commands tensor."""
         cc = self.cfg.commands
-        if not (cc.heading_control and self.terrain.steer):
+        if not self.terrain.steer or not (cc.heading_control or cc.lane_gain is not None):
             return
-        yaw = yaw_from_quat(self._pelvis_quat)
-        err = wrap_to_pi(self.target_heading - yaw)
-        yaw_cmd = (cc.heading_gain * err).clamp(cc.yaw_rate[0], cc.yaw_rate[1])
-        yaw_cmd = torch.where(self._standing, torch.zeros_like(yaw_cmd), yaw_cmd)
-        self.commands = torch.cat([self.commands[:, :2], yaw_cmd.unsqueeze(1)], dim=1)
+        vy_cmd, yaw_cmd = self.commands[:, 1], self.commands[:, 2]
+        if cc.heading_control:
+            err = wrap_to_pi(self.target_heading - yaw_from_quat(self._pelvis_quat))
+            yaw_cmd = torch.where(self._standing, 0.0, (cc.heading_gain * err).clamp(cc.yaw_rate[0], cc.yaw_rate[1]))
+        if cc.lane_gain is not None:
+            vy_cmd = torch.where(self._standing, 0.0, (-cc.lane_gain * self._lane_offset()).clamp(*cc.lin_vel_y))
+        self.commands = torch.stack([self.commands[:, 0], vy_cmd, yaw_cmd], dim=1)
+
+    def _lane_offset(self) -> torch.Tensor:
+        """(B,) signed lateral offset [m] of the pelvis from its tile's centre line (the spawn point's line along
+        the heading; positive to the left of the heading)."""
+        delta = self._pelvis_pos[:, :2] - self.spawn_pos[:, :2]
+        h = self.target_heading
+        return -delta[:, 0] * torch.sin(h) + delta[:, 1] * torch.cos(h)
 
     # ------------------------------------------------------------------------------ resets
 
