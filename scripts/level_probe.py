@@ -35,10 +35,10 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
           train_terminations: bool = False) -> list[dict]:
     factory, policy = load_policy(checkpoint)
     task = factory()
-    if train_terminations:  # the run's own termination settings (its off_course / stalled windows)
+    if train_terminations:  # the run's own termination settings (its off_course / stalled windows) and lane control
         meta = (torch.load(checkpoint, weights_only=True, map_location="cpu").get("infos") or {}).get("meta", {})
         for setting in meta.get("settings", []):
-            if setting.startswith("env.terminations."):
+            if setting.startswith(("env.terminations.", "env.commands.lane_gain")):
                 apply_setting(task, setting)
     task.env.terrain.kind = "grid"
     task.env.terrain.curriculum = True
@@ -110,7 +110,8 @@ def main(argv=None) -> None:
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--train-terminations", dest="train_terminations", action="store_true",
-                   help="apply the checkpoint's own env.terminations settings (e.g. off_course, stalled)")
+                   help="apply the checkpoint's own env.terminations settings (e.g. off_course, stalled) and its lane control"
+                        " (env.commands.lane_gain)")
     a = p.parse_args(argv)
     rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed, a.train_terminations)
     keys = list(rows[0])
