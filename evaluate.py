@@ -1,7 +1,7 @@
 """Evaluate a checkpoint: the paper's Table 1 protocol (success rate per terrain), or the flat-ground protocol.
 
     python evaluate.py --checkpoint logs/g1_taga/<run>/model_1500.pt [--trials 100] [--sets gaps beam] [--difficulty 0.33]
-        [--plot table1.png] [--stage2-conditions]
+        [--plot table1.png] [--stage2-conditions] [--set env.commands.lane_gain=1.0]
 
 Evaluation runs in clean conditions (no observation noise, randomisation, pushes or terrain perturbations);
 --stage2-conditions turns the stage-2 perturbations on for any checkpoint (stage 1 and 2 compared alike). The Table 1 protocol prints each set's success rate with its
@@ -20,6 +20,7 @@ import argparse
 import csv
 import json
 import os
+from collections.abc import Sequence
 
 import torch
 
@@ -28,18 +29,28 @@ from taga.evaluation import (
 )
 from taga.envs.g1_env import G1TagaEnv
 from taga.runner import TagaRunner
-from taga.tasks import task_for_checkpoint
+from taga.tasks import apply_setting, task_for_checkpoint
 import terrains
 
 
-def load_policy(checkpoint: str, stage2: bool = False):
+def load_policy(checkpoint: str, stage2: bool = False, settings: Sequence[str] = ()):
     """(task factory, deterministic policy) of a checkpoint; the factory's env is clean, or under the stage-2
-    perturbations when ``stage2`` (whatever stage the checkpoint was trained in)."""
+    perturbations when ``stage2`` (whatever stage the checkpoint was trained in), then has ``settings``
+    (``SECTION.PATH=VALUE``, taga.tasks.apply_setting) applied."""
     if not os.path.isfile(checkpoint):
         raise SystemExit(f"checkpoint not found: {checkpoint}")
     ckpt = torch.load(checkpoint, weights_only=True, map_location="cpu")
     conditions = stage2_conditions if stage2 else clean_conditions
-    factory = lambda: conditions(task_for_checkpoint(ckpt))  # noqa: E731
+
+    def factory():
+        task = conditions(task_for_checkpoint(ckpt))
+        for setting in settings:
+            try:
+                apply_setting(task, setting)
+            except (KeyError, ValueError) as e:
+                raise SystemExit(f"--set {setting}: {e}") from None
+        return task
+
     task = factory()
     task.env.terrain.kind = "flat"
     env = G1TagaEnv(task.env, num_envs=1)
@@ -64,8 +75,11 @@ def main(argv=None) -> None:
     p.add_argument("--stage2-conditions", dest="stage2_conditions", action="store_true",
                    help="evaluate under the stage-2 perturbations (observation noise, randomisation, pushes, perturbed "
                         "terrain) whatever stage the checkpoint was trained in (default: clean conditions)")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.PATH=VALUE",
+                   help="override a config value of the evaluation env, e.g. env.commands.lane_gain=1.0 (repeatable;"
+                        " see taga.tasks.apply_setting)")
     args = p.parse_args(argv)
-    factory, policy = load_policy(args.checkpoint, args.stage2_conditions)
+    factory, policy = load_policy(args.checkpoint, args.stage2_conditions, args.settings)
     if args.protocol == "flat":
         rows = evaluate_flat(factory(), policy, FlatEvalCfg(trials=args.trials or 10))
         print(f"conditions: {'stage 2 (noise, randomisation, pushes)' if args.stage2_conditions else 'clean'}")

@@ -98,6 +98,19 @@ def test_evaluation_counts_successes_and_failures(run_dir):
     assert low == 0.0 and 0.6 < high < 0.7  # two failures leave a wide interval
 
 
+def test_evaluation_settings_reach_the_evaluation_env(run_dir):
+    from evaluate import load_policy
+
+    ckpt = os.path.join(run_dir, "model_0.pt")
+    factory, _ = load_policy(ckpt, settings=["env.commands.lane_gain=1.0", "env.terminations.stall_window_s=3.0"])
+    task = factory()
+    assert task.env.commands.lane_gain == 1.0 and task.env.terminations.stall_window_s == 3.0
+    assert task.env.observations.noise is False  # still the clean conditions
+    assert load_policy(ckpt)[0]().env.commands.lane_gain is None
+    with pytest.raises(SystemExit, match="--set env.commands.no_such_field"):
+        load_policy(ckpt, settings=["env.commands.no_such_field=1"])
+
+
 def test_checkpoint_onto_another_terrain_keeps_the_learner_not_the_episodes(run_dir, tmp_path):
     """--checkpoint with --terrain: the policy, optimisers and iteration count carry over (the run continues at
     iteration 1); the env's curriculum and episodes of the flat run (a 4 x 4 grid of flat tiles) cannot fit a 3 x 6
