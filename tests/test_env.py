@@ -309,9 +309,13 @@ def test_lane_control_commands_v_y_back_to_the_tiles_centre_line_when_asked():
     assert torch.equal(env.commands, sampled)
     env.cfg.commands.lane_gain = 0.5
     env._update_commands()
-    # -0.5 x offset, clamped to lin_vel_y (+-0.3); the standing env keeps 0; v_x and the yaw rate untouched
+    # -0.5 x offset, clamped to +-lane_max_vy (0.3); the standing env keeps 0; v_x and the yaw rate untouched
     assert env.commands[:, 1].tolist() == pytest.approx([-0.1, 0.2, -0.3, 0.0], abs=1e-4)
     assert torch.equal(env.commands[:, [0, 2]], sampled[:, [0, 2]])
+    env.cfg.commands.lin_vel_y = (0.0, 0.0)  # as in the evaluation protocols: no sampled v_y, lane control still acts
+    env.cfg.commands.lane_max_vy = 0.15
+    env._update_commands()
+    assert env.commands[:, 1].tolist() == pytest.approx([-0.1, 0.15, -0.15, 0.0], abs=1e-4)
     env.cfg.commands.lane_gain = 0.0  # v_y = 0 on terrain tiles
     env._update_commands()
     assert env.commands[:, 1].abs().max() == 0.0
