@@ -27,11 +27,11 @@ class CommandCfg:
     heading_gain: float = 0.5
     """Proportional gain from heading error [rad] to yaw-rate command [rad/s]."""
     lane_gain: Optional[float] = None
-    """On terrain tiles, replace the sampled v_y by -lane_gain x the pelvis's lateral offset [m] from the tile's
-    centre line (the lane every course is laid along), clamped to +-``lane_max_vy`` [1/s]; 0 commands v_y = 0 there.
-    None (default) keeps the sampled v_y on every tile. Not in the paper: with v_y drawn from +-0.3 m/s for a whole
-    episode, the tracking term asks to leave a 1 m beam within ~3 s of walking it, and the policy learned to step
-    sideways along the pit edges instead of crossing (docs/results.md 2q)."""
+    """On terrain tiles, replace the sampled v_y by -lane_gain [1/s] x the pelvis's lateral offset [m] from the
+    tile's centre line (the lane every course is laid along), clamped to +-``lane_max_vy``; 0 commands v_y = 0
+    there. None (default) keeps the sampled v_y on every tile. Not in the paper: with v_y drawn from +-0.3 m/s for
+    a whole episode, the tracking term asks to leave the 1 m wide beam within 1.7-3.3 s of walking it, and the
+    policy learned to step sideways along the pit edges instead of crossing (docs/results.md 2q)."""
     lane_max_vy: float = 0.3
     """Largest |v_y| lane control commands [m/s] (its own bound, not ``lin_vel_y``: the evaluation protocols
     sample no lateral command, lin_vel_y = (0, 0), and lane control still steers there when set)."""
