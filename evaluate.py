@@ -29,14 +29,14 @@ from taga.evaluation import (
 )
 from taga.envs.g1_env import G1TagaEnv
 from taga.runner import TagaRunner
-from taga.tasks import apply_setting, task_for_checkpoint
+from taga.tasks import apply_cli_settings, task_for_checkpoint
 import terrains
 
 
 def load_policy(checkpoint: str, stage2: bool = False, settings: Sequence[str] = ()):
     """(task factory, deterministic policy) of a checkpoint; the factory's env is clean, or under the stage-2
     perturbations when ``stage2`` (whatever stage the checkpoint was trained in), then has ``settings``
-    (``SECTION.PATH=VALUE``, taga.tasks.apply_setting) applied."""
+    (``SECTION.PATH=VALUE``, taga.tasks.apply_cli_settings) applied."""
     if not os.path.isfile(checkpoint):
         raise SystemExit(f"checkpoint not found: {checkpoint}")
     ckpt = torch.load(checkpoint, weights_only=True, map_location="cpu")
@@ -44,11 +44,7 @@ def load_policy(checkpoint: str, stage2: bool = False, settings: Sequence[str] =
 
     def factory():
         task = conditions(task_for_checkpoint(ckpt))
-        for setting in settings:
-            try:
-                apply_setting(task, setting)
-            except (KeyError, ValueError) as e:
-                raise SystemExit(f"--set {setting}: {e}") from None
+        apply_cli_settings(task, settings)
         return task
 
     task = factory()

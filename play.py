@@ -27,7 +27,7 @@ import torch  # noqa: E402
 
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.runner import TagaRunner  # noqa: E402
-from taga.tasks import TASKS, apply_overrides, apply_setting, task_for_checkpoint  # noqa: E402
+from taga.tasks import TASKS, apply_cli_settings, apply_overrides, task_for_checkpoint  # noqa: E402
 
 
 def parse_schedule(items: list[str] | None) -> list[tuple[float, tuple[float, float, float]]]:
@@ -99,11 +99,7 @@ def main(argv=None) -> None:
     task = task_for_checkpoint(ckpt, args.task)
     if args.terrain:
         apply_overrides(task.env, {"terrain__kind": args.terrain})
-    for setting in args.settings:
-        try:
-            apply_setting(task, setting)
-        except (KeyError, ValueError) as e:
-            raise SystemExit(f"--set {setting}: {e}") from None
+    apply_cli_settings(task, args.settings)
     if schedule:
         task.env.commands.heading_control = False
     dt = task.env.robot.timestep * task.env.decimation  # one policy step

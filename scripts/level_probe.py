@@ -27,19 +27,18 @@ import torch  # noqa: E402
 from evaluate import load_policy  # noqa: E402
 from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 from taga.envs.mdp.terminations import TERMINATION_TABLE  # noqa: E402
-from taga.tasks import apply_setting  # noqa: E402
 from terrains.sub_terrains import SubTerrainCfg  # noqa: E402
 
 
 def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
           train_terminations: bool = False) -> list[dict]:
-    factory, policy = load_policy(checkpoint)
-    task = factory()
+    run_settings = []
     if train_terminations:  # the run's own termination settings (its off_course / stalled windows) and lane control
         meta = (torch.load(checkpoint, weights_only=True, map_location="cpu").get("infos") or {}).get("meta", {})
-        for setting in meta.get("settings", []):
-            if setting.startswith(("env.terminations.", "env.commands.lane_gain")):
-                apply_setting(task, setting)
+        run_prefixes = ("env.terminations.", "env.commands.lane_gain")
+        run_settings = [s for s in meta.get("settings", []) if s.startswith(run_prefixes)]
+    factory, policy = load_policy(checkpoint, settings=run_settings)
+    task = factory()
     task.env.terrain.kind = "grid"
     task.env.terrain.curriculum = True
     task.env.terrain.max_init_level = 0

@@ -351,6 +351,15 @@ def task_for_checkpoint(ckpt: dict, task_name: str | None = None) -> TaskCfg:
     return get_task(name, **kwargs)
 
 
+def apply_cli_settings(task: TaskCfg, settings) -> None:
+    """Apply command-line ``--set`` settings in order (``apply_setting``); a bad one exits with its reason."""
+    for setting in settings:
+        try:
+            apply_setting(task, setting)
+        except (KeyError, ValueError) as e:
+            raise SystemExit(f"--set {setting}: {e}") from None
+
+
 def apply_setting(task: TaskCfg, setting: str) -> None:
     """Apply one ``--set`` setting ``SECTION.PATH=VALUE`` to a task (VALUE is a Python literal or a string).
 

@@ -571,7 +571,8 @@ class G1TagaEnv(VecEnv):
             err = wrap_to_pi(self.target_heading - yaw_from_quat(self._pelvis_quat))
             yaw_cmd = torch.where(self._standing, 0.0, (cc.heading_gain * err).clamp(cc.yaw_rate[0], cc.yaw_rate[1]))
         if cc.lane_gain is not None:
-            vy_cmd = torch.where(self._standing, 0.0, (-cc.lane_gain * self._lane_offset()).clamp(-cc.lane_max_vy, cc.lane_max_vy))
+            vy_lane = (-cc.lane_gain * self._lane_offset()).clamp(-cc.lane_max_vy, cc.lane_max_vy)
+            vy_cmd = torch.where(self._standing, 0.0, vy_lane)
         self.commands = torch.stack([self.commands[:, 0], vy_cmd, yaw_cmd], dim=1)
 
     def _lane_offset(self) -> torch.Tensor:
