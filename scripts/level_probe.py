@@ -30,8 +30,38 @@ from taga.envs.mdp.terminations import TERMINATION_TABLE  # noqa: E402
 from terrains.sub_terrains import SubTerrainCfg  # noqa: E402
 
 
-def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
-          train_terminations: bool = False) -> list[dict]:
+class FirstEpisodes:
+    """Each env's first episode in a probe: ``running`` (B,) True until it ends, ``flag(name)`` (B,) whether
+    termination ``name`` was among those that ended it (several can fire on one step)."""
+
+    def __init__(self, env: G1TagaEnv):
+        self.running = torch.ones(env.num_envs, dtype=torch.bool)
+        self._ended: dict[str, torch.Tensor] = {}
+        original = env._log_episodes
+
+        def record(ids, terms, unstable, log):  # the per-env termination flags of the envs being reset
+            rows = ids.cpu()
+            for k, v in terms.items():
+                flags = self._ended.setdefault(k, torch.zeros(env.num_envs, dtype=torch.bool))
+                flags[rows] |= v[ids].cpu() & self.running[rows]
+            original(ids, terms, unstable, log)
+
+        env._log_episodes = record
+
+    def update(self, done: torch.Tensor) -> None:
+        """After a step with the (B,) bool ``done``: the envs that ended stop running (in place)."""
+        self.running &= ~done
+
+    def flag(self, name: str) -> torch.Tensor:
+        return self._ended.get(name, torch.zeros_like(self.running))
+
+
+def probe_env(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
+              train_terminations: bool = False, types: tuple[str, ...] | None = None):
+    """(env, policy): the checkpoint's task env on the training grid in clean conditions, every env pinned on row
+    ``level`` (on a column drawn at random, or, with ``types``, on the columns of those terrain types in turn), each
+    env's command fixed to (command_vx, 0, 0), episodes of ``seconds``; and its deterministic policy.
+    ``train_terminations`` applies the run's own env.terminations settings and its lane control."""
     run_settings = []
     if train_terminations:  # the run's own termination settings (its off_course / stalled windows) and lane control
         meta = (torch.load(checkpoint, weights_only=True, map_location="cpu").get("infos") or {}).get("meta", {})
@@ -44,24 +74,32 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
     task.env.terrain.max_init_level = 0
     task.env.terminations.episode_length_s = seconds
     env = G1TagaEnv(task.env, num_envs=num_envs, seed=seed)
-    edge = SubTerrainCfg().spawn_pad_length / 2  # from the spawn point to the course's start
-    ended: dict[str, torch.Tensor] = {}
-    original = env._log_episodes
-
-    def record(ids, terms, unstable, log):  # the per-env termination flags of the envs being reset
-        for k, v in terms.items():
-            ended.setdefault(k, torch.zeros(num_envs, dtype=torch.bool))[ids.cpu()] |= v[ids].cpu() & first[ids.cpu()]
-        original(ids, terms, unstable, log)
-
     try:
-        if level:
-            if level >= env.terrain.num_rows:
-                raise SystemExit(f"--level must be below the grid's {env.terrain.num_rows} levels")
+        if level >= env.terrain.num_rows:
+            raise SystemExit(f"--level must be below the grid's {env.terrain.num_rows} levels")
+        if types is not None:
+            names = env.terrain.map.type_names
+            cols = [c for c, t in enumerate(env.terrain.map.column_type) if names[t] in types]
+            if not cols:
+                raise SystemExit(f"no column of the grid has a type in {sorted(types)} (types: {sorted(set(names))})")
+            env.cols[:] = torch.tensor([cols[i % len(cols)] for i in range(num_envs)], device=env.device)
+        if level or types is not None:
             env.levels[:] = level
             env._reset_envs(torch.arange(num_envs, device=env.device))  # walked 0 of commanded 0: no level change
-        first = torch.ones(num_envs, dtype=torch.bool)
-        env._log_episodes = record
         env.set_commands(torch.tensor([[command_vx, 0.0, 0.0]]).repeat(num_envs, 1))
+    except BaseException:
+        env.close()
+        raise
+    return env, policy
+
+
+def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
+          train_terminations: bool = False) -> list[dict]:
+    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations)
+    edge = SubTerrainCfg().spawn_pad_length / 2  # from the spawn point to the course's start
+    try:
+        episodes = FirstEpisodes(env)
+        first = episodes.running
         cols = env.cols.cpu().clone()
         levels = env.levels.cpu().clone()
         obs = env.get_observations()
@@ -78,7 +116,7 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                 farthest = torch.where(first, torch.maximum(farthest, before), farthest)
                 dwell += (first & (before >= edge - 0.5) & (before < edge)).float() * env.dt
                 timed_out |= first & done & extras["time_outs"].cpu().bool()
-                first &= ~done
+                episodes.update(done)
                 if not first.any():
                     break
     finally:
@@ -95,7 +133,7 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                "dwell_s": float(dwell[sel].mean()), "retreat_m": float((farthest - walked)[sel].mean())}
         for k in TERMINATION_TABLE:
             if k != "time_out":
-                row[k] = float(ended.get(k, torch.zeros(num_envs, dtype=torch.bool))[sel].float().mean())
+                row[k] = float(episodes.flag(k)[sel].float().mean())
         rows.append(row)
     return rows
 

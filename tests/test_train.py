@@ -139,6 +139,36 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
         assert 0.0 <= r["retreat_m"] < 0.5
 
 
+def test_foothold_support_is_the_share_of_the_sole_over_ground():
+    fp = load_script("foothold_probe")
+    import numpy as np
+
+    edge = lambda x, y: np.where(np.asarray(x) < 1.0, 0.0, -1.5)  # ground up to x = 1 m, a trench beyond
+    sites = np.array([[0.5, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.2, 0.0, 0.0], [0.5, 0.0, 0.2]])
+    yaw = np.array([0.0, 0.0, np.pi / 2, 0.0, 0.0])
+    got = fp.sole_support(sites, yaw, edge)
+    # 9 points heel to toe (4 of them before the edge), 3 across: across the edge 4/9; turned 90 degrees the sole
+    # lies along the edge, its left row at x = 1 - 0.0275 on ground: 1/3; past the edge 0; a sole 0.2 m above
+    # flat ground (a swing foot) has no ground within reach: 0
+    assert got == pytest.approx([1.0, 4 / 9, 1 / 3, 0.0, 0.0])
+    lane = np.arange(-1.0, 8.0, 0.025)
+    profile = np.where((lane >= 1.0 - 1e-9) & (lane < 1.25 - 1e-9), -1.5, 0.0)
+    near, far = fp.first_trench(lane, profile, 0.0)
+    assert far - near == pytest.approx(0.25) and near == pytest.approx(1.0, abs=0.0125)
+    assert fp.first_trench(lane, np.zeros_like(lane), 0.0) is None
+
+
+def test_foothold_probe_reads_the_trench_of_the_level(run_dir):
+    fp = load_script("foothold_probe")
+    rows = fp.probe(os.path.join(run_dir, "model_0.pt"), level=2, num_envs=3, command_vx=0.5, seconds=0.6, types=("gaps",))
+    assert [r["type"] for r in rows] == ["gaps"] and rows[0]["envs"] == 3
+    r = rows[0]
+    # row 2 is the first pit row's successor: difficulty 1/8 of the 0.10-1.30 m ramp, a 0.25 m trench
+    assert r["gap_width_m"] == pytest.approx(0.25, abs=0.03)
+    assert r["attempts"] == 0  # 0.6 s from the spawn point: nobody reached the trench 1 m ahead
+    assert r["touchdowns"] == 0 or 0.0 <= r["support_mean"] <= 1.0
+
+
 def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):
     gait_probe = load_script("gait_probe")
     r = gait_probe.probe(os.path.join(run_dir, "model_0.pt"), num_envs=2, command_vx=0.5, seconds=0.6, warmup_s=0.2)
