@@ -7,9 +7,10 @@ step across the first trench of a gap tile.
 Every env starts on ``--level`` of the training grid, on the columns of ``--types`` in turn, in clean conditions,
 with the fixed command (v_x, 0, 0), and the deterministic policy runs each env's first episode (the set-up of
 scripts/level_probe.py). At every touchdown (a foot's contact flag rising) the probe lays the sole's footprint on
-the heightmap: the two heel-to-toe capsules of taga.envs.robot, SOLE_LENGTH x SOLE_WIDTH around the foot site,
-turned by the foot's yaw, sampled on a 9 x 3 grid. The touchdown's support is the share of those points over
-ground no more than SUPPORT_DROP below the site (the site lies at the sole's underside).
+the heightmap: the two heel-to-toe capsules of taga.envs.robot, SOLE_LENGTH long, around the foot site,
+turned by the foot's yaw (taga.envs.footholds, the footprint the reward term foot_edge reads). The touchdown's
+support is the share of those points over ground no more than SUPPORT_DROP below the site (the site lies at the
+sole's underside).
 
 Per type: the touchdowns, their mean support, the share with less than 3/4 of the sole supported (``marginal``),
 and over the episodes a fall (low height) or a shin / knee contact (illegal contact) ended, the mean support of
@@ -38,32 +39,35 @@ import torch  # noqa: E402
 
 from level_probe import FirstEpisodes, probe_env  # noqa: E402
 from taga.common.math import yaw_from_quat  # noqa: E402
+from taga.envs.footholds import sole_points  # noqa: E402
+from taga.envs.footholds import sole_support as sole_support_t  # noqa: E402
+from taga.envs.mdp.rewards import RewardParams  # noqa: E402
 from terrains.grid import PIT_TYPES  # noqa: E402
 
-SOLE_LENGTH = 0.17
-"""Heel-to-toe length of the sole [m]: the capsule segment of taga.envs.robot._sole_capsules (+-0.085 m about the
-foot site along the foot's x)."""
-SOLE_WIDTH = 0.055
-"""Distance between the two sole capsules' axes [m] (+-0.0275 m about the foot site along the foot's y)."""
-SUPPORT_DROP = 0.05
-"""A sole point is supported where the ground under it lies no more than this below the foot site [m]."""
+_REWARD_PARAMS = RewardParams()
+SOLE_LENGTH = 2 * _REWARD_PARAMS.sole_half_length
+"""Heel-to-toe length of the sole footprint [m] (RewardParams.sole_half_length about the foot site)."""
+SUPPORT_DROP = _REWARD_PARAMS.foot_edge_drop
+"""A sole point is supported where the ground under it lies no more than this below the foot site [m] (the
+reward term foot_edge's threshold)."""
 PIT_DROP = 0.3
 """A lane cell belongs to a trench where its ground lies more than this below the tile's origin height [m]."""
 CLEAR_PAST_M = 0.5
 """``crossed``: the pelvis got this far past the trench's far edge [m]."""
 
-_SOLE_XY = np.stack(np.meshgrid(np.linspace(-SOLE_LENGTH / 2, SOLE_LENGTH / 2, 9),
-                                np.linspace(-SOLE_WIDTH / 2, SOLE_WIDTH / 2, 3), indexing="ij"), -1).reshape(-1, 2)
+_SOLE = sole_points(_REWARD_PARAMS.sole_half_length, _REWARD_PARAMS.sole_half_width)
 
 
 def sole_support(site_xyz: np.ndarray, yaw: np.ndarray, height_at) -> np.ndarray:
-    """(N,) share of each sole's footprint points over ground no more than SUPPORT_DROP below its site.
-    ``site_xyz`` (N, 3) world foot sites, ``yaw`` (N,) foot yaws [rad], ``height_at(x, y)`` the terrain height."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    px, py = _SOLE_XY[:, 0][None], _SOLE_XY[:, 1][None]
-    x = site_xyz[:, :1] + c * px - s * py
-    y = site_xyz[:, 1:2] + s * px + c * py
-    return (np.asarray(height_at(x, y)) >= site_xyz[:, 2:3] - SUPPORT_DROP).mean(axis=1)
+    """(N,) share of each sole's footprint points over ground no more than SUPPORT_DROP below its site
+    (taga.envs.footholds.sole_support, the function the reward term foot_edge uses). ``site_xyz`` (N, 3) world
+    foot sites, ``yaw`` (N,) foot yaws [rad], ``height_at(x, y)`` the terrain height (numpy)."""
+    def lookup(xy: torch.Tensor) -> torch.Tensor:
+        xy = xy.double().numpy()
+        return torch.as_tensor(np.asarray(height_at(xy[..., 0], xy[..., 1]), dtype=np.float64))
+
+    return sole_support_t(torch.as_tensor(site_xyz, dtype=torch.float64), torch.as_tensor(yaw, dtype=torch.float64),
+                          lookup, _SOLE.double(), SUPPORT_DROP).numpy()
 
 
 def first_trench(progress: np.ndarray, heights: np.ndarray, origin_height: float) -> tuple[float, float] | None:

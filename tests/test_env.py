@@ -452,3 +452,32 @@ def test_reset_by_state_row_equals_batch_reset():
     assert np.array_equal(d_row[0], d_ref[0]) and np.array_equal(d_row[1], d_ref[1])
     assert torch.equal(d_row[2], d_ref[2]) and (d_row[2] == 0).all()  # no contact force computed yet
     assert np.array_equal(end_row, end_ref)
+
+
+def test_foot_edge_reads_the_soles_support_only_when_weighted():
+    from taga.tasks import apply_setting, get_task
+    from taga.envs.g1_env import G1TagaEnv
+
+    plain = make_env("g1_mlp", 2, seed=0, terrain__kind="flat")
+    assert plain._state.foot_support is None  # not weighted: not computed
+    task = get_task("g1_mlp")
+    apply_setting(task, "reward.foot_edge=-1.0")
+    task.env.terrain.kind = "grid"
+    env = G1TagaEnv(task.env, num_envs=2, seed=0)
+    s = env._state
+    assert s.foot_support.shape == (2, 2)
+    # on the spawn pads, 3 mm above the ground: both soles whole over it
+    assert torch.equal(s.foot_support, torch.ones(2, 2))
+    env.step(torch.zeros(2, 29))
+    assert torch.equal(env._state.foot_support, torch.ones(2, 2))
+    # a trench dug from the cell after env 0's left site on (+x), the soles turned to heading 0: the heel half of
+    # that sole stays on ground, its toe hangs over the trench; the other soles are untouched
+    site = env._state.foot_pos.clone()
+    env.terrain_t.heights = env.terrain_t.heights.clone()
+    ix = torch.floor((site[0, 0, :2] - env.terrain_t.origin) / env.terrain_t.cell_size).long()
+    env.terrain_t.heights[ix[0] + 1:ix[0] + 10, ix[1] - 1:ix[1] + 2] = -1.5
+    heading0 = torch.tensor([[1.0, 0.0, 0.0, 0.0]] * 2)
+    sup = env._foot_support(site, heading0)
+    assert 0.0 < float(sup[0, 0]) < 1.0 and float(sup[0, 1]) == 1.0 and torch.equal(sup[1], torch.ones(2))
+    env.close()
+    plain.close()

@@ -311,3 +311,31 @@ def test_swing_clearance_at_the_lowest_point_does_not_pay_a_dragged_toe():
     assert float(at_lowest) == pytest.approx((0.05 - P.sole_half_length * math.sin(pitch)) / 0.08, abs=1e-6)
     flat = make_state(B=1, gait_phase=torch.tensor([[0.7, 0.2]]), foot_height=torch.tensor([[0.05, 0.0]]))
     assert float(R.swing_clearance(flat, R.RewardParams(clearance_at_lowest_point=True))) == pytest.approx(0.05 / 0.08)
+
+
+def test_sole_support_is_the_share_of_the_footprint_over_ground():
+    from taga.envs.footholds import SOLE_POINTS_ACROSS, SOLE_POINTS_ALONG, sole_points, sole_support
+
+    pts = sole_points(P.sole_half_length, P.sole_half_width)
+    assert pts.shape == (SOLE_POINTS_ALONG * SOLE_POINTS_ACROSS, 2)
+    assert float(pts[:, 0].min()) == pytest.approx(-P.sole_half_length) and float(pts[:, 1].max()) == pytest.approx(P.sole_half_width)
+    edge = lambda xy: torch.where(xy[..., 0] < 1.0, 0.0, -1.5)  # noqa: E731  ground up to x = 1 m, a trench beyond
+    site = torch.tensor([[0.5, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.2, 0.0, 0.0], [0.5, 0.0, 0.2]])
+    yaw = torch.tensor([0.0, 0.0, math.pi / 2, 0.0, 0.0])
+    got = sole_support(site, yaw, edge, pts, P.foot_edge_drop)
+    # heel to toe across the edge: the 4 of 9 rows behind it; turned 90 deg the sole lies along the edge, its left
+    # column at x = 1 - half width: 1/3; past the edge: 0; 0.2 m above flat ground (a swing foot): nothing in reach
+    torch.testing.assert_close(got, torch.tensor([1.0, 4 / 9, 1 / 3, 0.0, 0.0]))
+    # a step down of 3 cm under half the sole is still support, 10 cm is not
+    for step, share in ((-0.03, 1.0), (-0.10, 4 / 9)):
+        down = lambda xy, step=step: torch.where(xy[..., 0] < 1.0, 0.0, step)  # noqa: E731
+        assert float(sole_support(site[1:2], yaw[1:2], down, pts, P.foot_edge_drop)) == pytest.approx(share)
+
+
+def test_foot_edge_penalises_the_unsupported_sole_of_each_foot_in_contact():
+    support = torch.tensor([[1.0, 1.0], [0.5, 1.0], [0.25, 0.0]])
+    contact = torch.tensor([[True, True], [True, True], [True, False]])
+    s = make_state(B=3, foot_support=support, foot_contact=contact)
+    torch.testing.assert_close(R.foot_edge(s, P), torch.tensor([0.0, 0.5, 0.75]))  # a foot in the air is not counted
+    with pytest.raises(ValueError, match="foot_support"):
+        R.foot_edge(make_state(B=1), P)

@@ -27,6 +27,7 @@ from taga.common import g1, layout
 from taga.common.amp import AMP_DIM, amp_descriptor
 from taga.common.math import quat_from_yaw, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
 from taga.envs.config import EnvCfg
+from taga.envs.footholds import sole_points, sole_support
 from taga.envs.mdp.rewards import BASELINE_TERMS, REWARD_TABLE, reward_weights, term_function
 from taga.envs.mdp.state import MdpState
 from taga.envs.mdp.terminations import TERMINATION_TABLE, TIME_OUT_TERMS
@@ -92,6 +93,9 @@ class G1TagaEnv(VecEnv):
             raise ValueError(f"unknown reward terms in reward_weights: {sorted(unknown)}")
         self.active_terms = [k for k, w in self.weights.items() if w != 0.0]
         self._term_funcs = [term_function(k) for k in self.active_terms]
+        rp = cfg.rewards
+        self._sole_points = (sole_points(rp.sole_half_length, rp.sole_half_width, self.device)
+                             if "foot_edge" in self.active_terms else None)
         self._sensor_cols()
 
         # ---- sensors
@@ -365,6 +369,7 @@ class G1TagaEnv(VecEnv):
             episode_time=self.episode_length_buf.float() * self.dt,
             heading_error=self._heading_error(d["pelvis_quat"]),
             stalled=self._stalled(pelvis_pos[:, :2]) if advance else None,
+            foot_support=self._foot_support(d["foot_pos"], d["pelvis_quat"]) if self._sole_points is not None else None,
         )
         self._pelvis_quat, self._pelvis_pos = d["pelvis_quat"], pelvis_pos
         # AMP root height: above the surface the feet stand on (held in flight), not the terrain under the
@@ -373,6 +378,13 @@ class G1TagaEnv(VecEnv):
         self._pelvis_lin_vel_w = d["lin_vel_w"]
         self._pelvis_ang_vel_w = d["ang_vel_w"]
         return state
+
+    def _foot_support(self, foot_pos: torch.Tensor, pelvis_quat: torch.Tensor) -> torch.Tensor:
+        """(B, 2) share of each sole's footprint with ground under it (taga.envs.footholds), the soles turned by
+        the pelvis's heading (the feet's own yaw is not in the state pass; in a walk they stay within ~15 deg of
+        it, a ~2 cm error at the toe)."""
+        yaw = yaw_from_quat(pelvis_quat)[:, None].expand(-1, 2)
+        return sole_support(foot_pos, yaw, self.terrain_t.height_at, self._sole_points, self.cfg.rewards.foot_edge_drop)
 
     _PRIOR_JOINTS = ((0, 3, 4), (6, 9, 10))
     """(hip pitch, knee, ankle pitch) of the left and the right leg in g1.JOINT_NAMES order."""

@@ -72,6 +72,9 @@ class RewardParams:
     about the site's 0.035)."""
     sole_half_width: float = 0.03
     """Distance from the G1 sole site to its outer sole spheres across the foot [m]."""
+    foot_edge_drop: float = 0.05
+    """Foot edge (baseline term): a footprint point counts as supported where the ground under it lies no more
+    than this below the sole [m] (taga.envs.footholds)."""
 
 
 Term = Callable[[MdpState, RewardParams], torch.Tensor]
@@ -317,10 +320,22 @@ def swing_clearance(s: MdpState, p: RewardParams) -> torch.Tensor:
     return _gait_gate((swing * (height / p.swing_height).clamp(0.0, 1.0)).sum(-1), s, p)
 
 
+def foot_edge(s: MdpState, p: RewardParams) -> torch.Tensor:
+    """Sum over the feet in contact of the share of the sole's footprint without ground under it (0-2): a dense
+    penalty for standing with the toe or heel over a trench or a stone's edge, where a foothold gives way.
+    Not in the paper (Extreme Parkour's feet-edge penalty, in shares of the sole): on g1_taga the gap crossings
+    landed short, the sole half over the far edge, and a third of the stones' touchdowns had less than 3/4 of the
+    sole on a stone (docs/results.md 2r). Needs ``s.foot_support`` (the env sets it when this term is weighted)."""
+    if s.foot_support is None:
+        raise ValueError("foot_edge needs MdpState.foot_support (set by the env when the term has a weight)")
+    return (s.foot_contact.float() * (1.0 - s.foot_support)).sum(-1)
+
+
 BASELINE_TERMS: dict[str, Term] = {
     "gait_contact": gait_contact,
     "swing_height": swing_height,
     "swing_clearance": swing_clearance,
+    "foot_edge": foot_edge,
 }
 """Terms only the blind baseline's recipe weights (tasks.G1_MLP_REWARD_WEIGHTS); the paper's table stays as printed."""
 

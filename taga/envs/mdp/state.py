@@ -101,6 +101,9 @@ class MdpState:
     stalled: Optional[torch.Tensor] = None
     """(B,) bool: this step closes a stall window (``TerminationParams.stall_window_s``) over which the env walked
     less than required (the env sets it when the window is on; None otherwise, where ``stalled`` never fires)."""
+    foot_support: Optional[torch.Tensor] = None
+    """(B, 2) share of each sole's footprint over ground no more than ``RewardParams.foot_edge_drop`` below it
+    (taga.envs.footholds; the env sets it only when the ``foot_edge`` term is weighted, None otherwise)."""
 
     @property
     def num_envs(self) -> int:
