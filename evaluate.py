@@ -115,7 +115,8 @@ def plot_table1(results: list[dict], path: str, title: str) -> None:
     ax.bar(names, rate, yerr=err, capsize=4, color="tab:blue")
     for k, r in enumerate(results):
         d = "T1" if isinstance(r["difficulty"], str) else f"d={r['difficulty']:.2f}"
-        ax.text(k, 2, f"{r['successes']}/{r['trials']}\n{d}", ha="center", va="bottom", fontsize=7, color="white")
+        ax.text(k, 2, f"{r['successes']}/{r['trials']}\n{d}", ha="center", va="bottom", fontsize=7,
+                color="white" if rate[k] > 15 else "black")  # inside the bar, or above an empty one
     ax.set_ylim(0, 105)
     ax.set_ylabel("success rate [%] (95 % Wilson)")
     ax.set_title(title, fontsize=9)

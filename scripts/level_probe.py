@@ -93,6 +93,17 @@ def probe_env(checkpoint: str, level: int, num_envs: int, command_vx: float, sec
     return env, policy
 
 
+def paces(walked: torch.Tensor, farthest: torch.Tensor, dwell: torch.Tensor, on_course: torch.Tensor,
+          edge: float) -> tuple[float, float]:
+    """(pad pace, course pace) [m/s] of the envs that reached the course (``farthest`` >= ``edge``): the mean of
+    0.5 m / ``dwell`` (time in the half metre before the edge) and of (``walked`` - ``edge``) / ``on_course``
+    (time beyond the edge); NaN where none reached it. A retreat behind the edge gives a negative course pace."""
+    reached = (farthest >= edge) & (dwell > 0) & (on_course > 0)
+    if not reached.any():
+        return float("nan"), float("nan")
+    return float((0.5 / dwell[reached]).mean()), float(((walked - edge) / on_course)[reached].mean())
+
+
 def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
           train_terminations: bool = False) -> list[dict]:
     env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations)
@@ -106,6 +117,9 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
         walked = torch.zeros(num_envs)
         farthest = torch.zeros(num_envs)
         dwell = torch.zeros(num_envs)
+        on_course = torch.zeros(num_envs)  # time spent beyond the course's start [s]
+        lateral = torch.zeros(num_envs)
+        steer = env.terrain.steer
         timed_out = torch.zeros(num_envs, dtype=torch.bool)
         with torch.inference_mode():
             for _ in range(env.max_episode_length + 1):
@@ -115,6 +129,9 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                 walked = torch.where(first, before, walked)
                 farthest = torch.where(first, torch.maximum(farthest, before), farthest)
                 dwell += (first & (before >= edge - 0.5) & (before < edge)).float() * env.dt
+                on_course += (first & (before >= edge)).float() * env.dt
+                if steer:
+                    lateral = torch.where(first, torch.maximum(lateral, env._lane_offset().abs().cpu()), lateral)
                 timed_out |= first & done & extras["time_outs"].cpu().bool()
                 episodes.update(done)
                 if not first.any():
@@ -127,10 +144,13 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
     for name in sorted(set(col_type[c] for c in cols.tolist())):
         sel = torch.tensor([col_type[c] == name for c in cols.tolist()])
         w = walked[sel]
+        pad_pace, course_pace = paces(walked[sel], farthest[sel], dwell[sel], on_course[sel], edge)
         row = {"type": name, "level": int(levels[sel][0]), "envs": int(sel.sum()),
                "lasted": float(timed_out[sel].float().mean()), "walked_mean": float(w.mean()),
                "walked_min": float(w.min()), "walked_max": float(w.max()),
-               "dwell_s": float(dwell[sel].mean()), "retreat_m": float((farthest - walked)[sel].mean())}
+               "dwell_s": float(dwell[sel].mean()),
+               "pad_pace": pad_pace, "course_pace": course_pace,
+               "retreat_m": float((farthest - walked)[sel].mean()), "lateral_m": float(lateral[sel].mean())}
         for k in TERMINATION_TABLE:
             if k != "time_out":
                 row[k] = float(episodes.flag(k)[sel].float().mean())

@@ -24,6 +24,11 @@ def test_wilson_interval_matches_the_closed_form():
         lo, hi = wilson_interval(k, n)
         assert lo < k / n < hi
     assert wilson_interval(700, 1000)[1] - wilson_interval(700, 1000)[0] < wilson_interval(70, 100)[1] - wilson_interval(70, 100)[0]
+    # the ends are exact: 0 successes give a lower bound of exactly 0, n of them an upper bound of exactly 1, and
+    # every interval holds its estimate (a bound a rounding error across it broke the bar chart's error bars)
+    for n in (10, 20, 50, 100):
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+        assert all(wilson_interval(k, n)[0] <= k / n <= wilson_interval(k, n)[1] for k in range(n + 1))
 
 
 def test_clean_conditions_turn_stage_two_off():

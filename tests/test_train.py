@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 import pytest
@@ -136,7 +137,20 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
         assert 0.0 <= r["walked_min"] <= r["walked_mean"] <= r["walked_max"] < 0.5
         assert r["illegal_contact"] == 0.0 and r["low_height"] == 0.0
         assert r["dwell_s"] == 0.0  # none came within half a metre of the course (walked < 0.5 m)
+        assert math.isnan(r["pad_pace"]) and math.isnan(r["course_pace"])  # no env reached the course
         assert 0.0 <= r["retreat_m"] < 0.5
+        assert 0.0 < r["lateral_m"] < 0.2  # the spawn point is on the centre line; 0.2 s moves the pelvis a little
+
+
+def test_level_probe_paces_are_distance_over_time_of_the_envs_that_reached_the_course():
+    paces = load_script("level_probe").paces
+    walked, farthest = torch.tensor([3.0, 0.5, 0.8, 2.0]), torch.tensor([3.0, 0.5, 1.5, 2.0])
+    dwell, on_course = torch.tensor([1.0, 2.0, 0.5, 2.5]), torch.tensor([4.0, 0.0, 1.0, 2.0])
+    pad, course = paces(walked, farthest, dwell, on_course, edge=1.0)
+    # env 1 never reached the edge; env 2 went 0.5 m beyond it and came back 0.2 m behind it
+    assert pad == pytest.approx((0.5 / 1.0 + 0.5 / 0.5 + 0.5 / 2.5) / 3)
+    assert course == pytest.approx((2.0 / 4.0 - 0.2 / 1.0 + 1.0 / 2.0) / 3)
+    assert all(math.isnan(v) for v in paces(walked[1:2], farthest[1:2], dwell[1:2], on_course[1:2], edge=1.0))
 
 
 def test_foothold_support_is_the_share_of_the_sole_over_ground():
