@@ -93,15 +93,19 @@ def probe_env(checkpoint: str, level: int, num_envs: int, command_vx: float, sec
     return env, policy
 
 
+DWELL_WINDOW_M = 0.5
+"""The stretch before the course's start over which ``dwell_s`` and ``pad_pace`` are read [m]."""
+
+
 def paces(walked: torch.Tensor, farthest: torch.Tensor, dwell: torch.Tensor, on_course: torch.Tensor,
           edge: float) -> tuple[float, float]:
     """(pad pace, course pace) [m/s] of the envs that reached the course (``farthest`` >= ``edge``): the mean of
-    0.5 m / ``dwell`` (time in the half metre before the edge) and of (``walked`` - ``edge``) / ``on_course``
+    DWELL_WINDOW_M / ``dwell`` (time in that window before the edge) and of (``walked`` - ``edge``) / ``on_course``
     (time beyond the edge); NaN where none reached it. A retreat behind the edge gives a negative course pace."""
     reached = (farthest >= edge) & (dwell > 0) & (on_course > 0)
     if not reached.any():
         return float("nan"), float("nan")
-    return float((0.5 / dwell[reached]).mean()), float(((walked - edge) / on_course)[reached].mean())
+    return float((DWELL_WINDOW_M / dwell[reached]).mean()), float(((walked - edge) / on_course)[reached].mean())
 
 
 def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
@@ -128,7 +132,7 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                 done = dones.cpu() > 0
                 walked = torch.where(first, before, walked)
                 farthest = torch.where(first, torch.maximum(farthest, before), farthest)
-                dwell += (first & (before >= edge - 0.5) & (before < edge)).float() * env.dt
+                dwell += (first & (before >= edge - DWELL_WINDOW_M) & (before < edge)).float() * env.dt
                 on_course += (first & (before >= edge)).float() * env.dt
                 if steer:
                     lateral = torch.where(first, torch.maximum(lateral, env._lane_offset().abs().cpu()), lateral)
@@ -144,7 +148,7 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
     for name in sorted(set(col_type[c] for c in cols.tolist())):
         sel = torch.tensor([col_type[c] == name for c in cols.tolist()])
         w = walked[sel]
-        pad_pace, course_pace = paces(walked[sel], farthest[sel], dwell[sel], on_course[sel], edge)
+        pad_pace, course_pace = paces(w, farthest[sel], dwell[sel], on_course[sel], edge)
         row = {"type": name, "level": int(levels[sel][0]), "envs": int(sel.sum()),
                "lasted": float(timed_out[sel].float().mean()), "walked_mean": float(w.mean()),
                "walked_min": float(w.min()), "walked_max": float(w.max()),
