@@ -481,3 +481,36 @@ def test_foot_edge_reads_the_soles_support_only_when_weighted():
     assert 0.0 < float(sup[0, 0]) < 1.0 and float(sup[0, 1]) == 1.0 and torch.equal(sup[1], torch.ones(2))
     env.close()
     plain.close()
+
+
+def test_a_curriculum_resumed_under_other_terrain_shares_restarts_the_envs_of_retyped_columns():
+    import terrains
+
+    old = make_env("g1_mlp", 8, seed=0, terrain__kind="grid")
+    assert old.state_dict(episodes=False)["curriculum"]["column_types"] == terrains.allocate_columns(
+        terrains.DEFAULT_PROPORTIONS, 20)
+    # columns 11 (beams), 12, 13 (boxes -> beams), 14 (boxes), 0, 5, 12, 19
+    old.cols[:] = torch.tensor([11, 12, 13, 14, 0, 5, 12, 19])
+    old.levels[:] = 7
+    for _ in range(3):
+        old.step(torch.zeros(8, old.num_actions))
+    state = old.state_dict()
+    assert (state["episodes"]["episode_length_buf"] > 0).any()
+    shares = dict(terrains.DEFAULT_PROPORTIONS, beams=0.15, boxes=0.05)
+    new = make_env("g1_mlp", 8, seed=0, terrain__kind="grid", terrain__proportions=shares)
+    retyped = torch.tensor([False, True, True, False, False, False, True, False])
+    for legacy in (False, True):  # a state saved before the column types were recorded: the default shares
+        s = {**state, "curriculum": dict(state["curriculum"])}
+        if legacy:
+            del s["curriculum"]["column_types"]
+        notes = new.load_state_dict(s)
+        assert any("3 envs on re-typed columns (12: boxes -> beams, 13: boxes -> beams)" in n for n in notes)
+        assert any("running episodes" in n for n in notes)  # they stood on the old tiles: every env starts anew
+        assert (new.episode_length_buf == 0).all()
+        assert new.cols.tolist() == [11, 12, 13, 14, 0, 5, 12, 19]
+        assert (new.levels[~retyped] == 7).all() and (new.levels[retyped] <= new.cfg.terrain.max_init_level).all()
+    # the same shares: nothing re-typed, the episodes come back
+    same = make_env("g1_mlp", 8, seed=0, terrain__kind="grid")
+    notes = same.load_state_dict(state)
+    assert not any("re-typed" in n for n in notes) and (same.levels == 7).all()
+    assert torch.equal(same.episode_length_buf, old.episode_length_buf)

@@ -164,6 +164,11 @@ class TerrainCfg:
     pit_free_rows: int = 1
     """Lowest grid rows on which the pit types (gaps, stepping stones, beams) are flat ground
     (terrains.TerrainGridCfg.pit_free_rows; 0: the paper's interpolation on every row)."""
+    proportions: Optional[dict[str, float]] = None
+    """Column share of each terrain type on the grid (terrains.TerrainGridCfg.proportions); None takes
+    terrains.DEFAULT_PROPORTIONS (one beam column in 20). Set whole, e.g. ``--set env.terrain.proportions="{...}"``.
+    A run resumed under other shares restarts the envs whose column changed type on an initial level
+    (G1TagaEnv.load_state_dict)."""
     seed: int = 0
     """Seed of the terrain generator."""
     perturbation: TerrainPerturbationCfg = field(default_factory=TerrainPerturbationCfg)

@@ -23,6 +23,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+import terrains
 from taga.common import g1, layout
 from taga.common.amp import AMP_DIM, amp_descriptor
 from taga.common.math import quat_from_yaw, quat_rotate_inverse, wrap_to_pi, yaw_from_quat
@@ -600,9 +601,14 @@ class G1TagaEnv(VecEnv):
         t = self.terrain
         n = ids.numel()
         if initial:
-            max_lvl = min(self.cfg.terrain.max_init_level, t.num_rows - 1) if t.curriculum else t.num_rows - 1
-            self.levels[ids] = torch.randint(0, max_lvl + 1, (n,), generator=self.rng).to(self.device)
+            self.levels[ids] = self._initial_levels(n)
             self.cols[ids] = torch.randint(0, t.num_cols, (n,), generator=self.rng).to(self.device)
+
+    def _initial_levels(self, n: int) -> torch.Tensor:
+        """(n,) levels drawn as at the first reset: uniform in [0, max_init_level] under the curriculum, else any."""
+        t = self.terrain
+        max_lvl = min(self.cfg.terrain.max_init_level, t.num_rows - 1) if t.curriculum else t.num_rows - 1
+        return torch.randint(0, max_lvl + 1, (n,), generator=self.rng).to(self.device)
 
     def _episode_distances(self, ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(distance walked, |commanded planar velocity| x episode duration) [m] of the ``ids`` envs' running
@@ -922,7 +928,8 @@ class G1TagaEnv(VecEnv):
             "format": self.STATE_FORMAT,
             "num_envs": self.num_envs,
             "curriculum": {"levels": cpu(self.levels), "cols": cpu(self.cols),
-                           "grid": [int(self.terrain.num_rows), int(self.terrain.num_cols)]},
+                           "grid": [int(self.terrain.num_rows), int(self.terrain.num_cols)],
+                           "column_types": self._column_types()},
             "rng": {"torch": self.rng.get_state(), "numpy": self.np_rng.bit_generator.state},
             "unstable_count": int(self.unstable_count),
         }
@@ -971,6 +978,29 @@ class G1TagaEnv(VecEnv):
         buf = getattr(self, self._OBS_ALIASES[key][0])
         same = value.untyped_storage().data_ptr() == buf.untyped_storage().data_ptr() and value.numel() == buf.numel()
         return self._OBS_ALIASES[key][0] if same and torch.equal(value.reshape(buf.shape), buf) else None
+
+    def _column_types(self) -> list[str]:
+        """The terrain type name of each grid column."""
+        names = self.terrain.map.type_names
+        return [names[int(t)] for t in self.terrain.map.column_type]
+
+    def _retype_columns(self, saved: list[str] | None) -> list[str]:
+        """After a restored curriculum: the envs on columns whose terrain type differs from ``saved`` (the state's
+        column types; None, a state saved before they were recorded, means the default shares on a grid, the only
+        ones such a run could have had) start on a level drawn as at the first reset, since a level earned on
+        another type says nothing of this one. Returns a note per change (none when the types match)."""
+        own = self._column_types()
+        if saved is None:
+            saved = (terrains.allocate_columns(terrains.DEFAULT_PROPORTIONS, self.terrain.num_cols)
+                     if self.cfg.terrain.kind == "grid" else own)
+        if list(saved) == own:
+            return []
+        changed = torch.tensor([a != b for a, b in zip(saved, own)], device=self.device)
+        ids = changed[self.cols].nonzero().squeeze(-1)
+        self.levels[ids] = self._initial_levels(ids.numel())  # the columns stay: the new shares hold for these envs
+        moved = ", ".join(f"{c}: {a} -> {b}" for c, (a, b) in enumerate(zip(saved, own)) if a != b)
+        return [f"the curriculum levels of the {ids.numel()} envs on re-typed columns ({moved}): drawn as at the "
+                f"first reset"]
 
     def _check_state(self, cur: dict, ep: dict | None) -> None:
         """Raise ValueError where a state_dict's curriculum or episodes do not fit this env."""
@@ -1034,7 +1064,8 @@ class G1TagaEnv(VecEnv):
         self.rng.set_state(state["rng"]["torch"].cpu())
         self.np_rng.bit_generator.state = state["rng"]["numpy"]
         self.unstable_count = int(state["unstable_count"])
-        if ep is None:
+        retyped = self._retype_columns(cur.get("column_types"))
+        if ep is None or retyped:
             all_ids = torch.arange(self.num_envs, device=dev)
             with torch.inference_mode():  # as in a step: the buffers may be inference tensors of earlier steps
                 self._reset_envs(all_ids)
@@ -1042,7 +1073,7 @@ class G1TagaEnv(VecEnv):
                 self._update_commands()
                 self._compute_sensors(all_ids)
                 self._obs = self._compute_obs()
-            return ["running episodes (every env starts a new episode on its restored tile)"]
+            return retyped + ["running episodes (every env starts a new episode on its restored tile)"]
 
         import dataclasses  # noqa: PLC0415
 

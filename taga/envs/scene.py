@@ -39,8 +39,9 @@ def _terrain_map(cfg: TerrainCfg) -> terrains.TerrainMap:
     if kind == "rough":
         return terrains.generate_grid(terrains.rough_grid_cfg(num_rows=cfg.num_rows), seed=cfg.seed)
     if kind == "grid":
+        shares = {} if cfg.proportions is None else {"proportions": dict(cfg.proportions)}
         grid = terrains.TerrainGridCfg(num_rows=cfg.num_rows, num_cols=cfg.num_cols, pit_free_rows=cfg.pit_free_rows,
-                                       perturbation=cfg.perturbation)
+                                       perturbation=cfg.perturbation, **shares)
         return terrains.generate_grid(grid, seed=cfg.seed)
     if kind.startswith("eval:"):
         # "eval:<set>" is the Table 1 geometry, "eval:<set>@<difficulty>" the training geometry at that difficulty
