@@ -81,8 +81,12 @@ def running_mean(ys: np.ndarray, n: int) -> list[float]:
     return list((c[k] - c[lo]) / (k - lo))
 
 
-def column_types(num_rows: int, num_cols: int) -> list[str]:
-    """Terrain type of every grid column, as the env's default grid allocates them."""
+def column_types(cur: dict) -> list[str]:
+    """Terrain type of every grid column of a saved curriculum: as recorded (``column_types``), or, in a state
+    saved before they were, as the default grid allocates them."""
+    if "column_types" in cur:
+        return list(cur["column_types"])
+    num_rows, num_cols = cur["grid"]
     return terrains.allocate_columns(terrains.TerrainGridCfg(num_rows=num_rows, num_cols=num_cols).proportions, num_cols)
 
 
@@ -99,7 +103,7 @@ def per_type_levels(run_dirs: list[str]) -> dict[int, dict[str, tuple[float, int
             if cur is None:
                 continue
             levels, cols = np.asarray(cur["levels"]), np.asarray(cur["cols"])
-            types = np.asarray(column_types(*cur["grid"]))[cols]
+            types = np.asarray(column_types(cur))[cols]
             out[int(m.group(1))] = {t: (float(levels[types == t].mean()), int(levels[types == t].max()))
                                     for t in sorted(set(types.tolist()))}
     return dict(sorted(out.items()))

@@ -8,8 +8,11 @@ randomisation, pushes or terrain perturbations) at ``--level``, on a column draw
 command (v_x, 0, 0); the deterministic policy runs until each env's first episode ends. Per terrain type: the
 envs, the share that lasted ``--seconds`` (time-out), the mean and range of the planar distance walked from the
 spawn point, the mean time spent in the half metre before the course begins (``dwell_s``: the spawn pad's far
-edge, where every pit starts), how far the env ended behind the farthest point it reached (``retreat_m``), and the
-share of episodes each termination ended (several can fire on one step). The curriculum
+edge, where every pit starts), the pace over that half metre and beyond the course's start (``pad_pace``,
+``course_pace``), how far the env ended behind the farthest point it reached (``retreat_m``), its largest distance
+from the lane's centre line (``lateral_m``), the mean and RMS of its heading error over the episode's steps
+(``heading_mean``, ``heading_rms`` [rad]; positive: turned left of the tile's heading), and the share of episodes
+each termination ended (several can fire on one step). The curriculum
 promotes an env that walked more than half a tile (4 m) and demotes one that walked less than half its
 commanded distance (terrains.update_levels), so the table says which types hold a policy back.
 """
@@ -123,6 +126,9 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
         dwell = torch.zeros(num_envs)
         on_course = torch.zeros(num_envs)  # time spent beyond the course's start [s]
         lateral = torch.zeros(num_envs)
+        heading_sum = torch.zeros(num_envs)  # sum and sum of squares of the heading error over the first episode
+        heading_sq = torch.zeros(num_envs)
+        steps = torch.zeros(num_envs)
         steer = env.terrain.steer
         timed_out = torch.zeros(num_envs, dtype=torch.bool)
         with torch.inference_mode():
@@ -136,6 +142,10 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                 on_course += (first & (before >= edge)).float() * env.dt
                 if steer:
                     lateral = torch.where(first, torch.maximum(lateral, env._lane_offset().abs().cpu()), lateral)
+                    err = env._heading_error(env._pelvis_quat).cpu() * first
+                    heading_sum += err
+                    heading_sq += err.square()
+                steps += first.float()
                 timed_out |= first & done & extras["time_outs"].cpu().bool()
                 episodes.update(done)
                 if not first.any():
@@ -154,7 +164,9 @@ def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds
                "walked_min": float(w.min()), "walked_max": float(w.max()),
                "dwell_s": float(dwell[sel].mean()),
                "pad_pace": pad_pace, "course_pace": course_pace,
-               "retreat_m": float((farthest - walked)[sel].mean()), "lateral_m": float(lateral[sel].mean())}
+               "retreat_m": float((farthest - walked)[sel].mean()), "lateral_m": float(lateral[sel].mean()),
+               "heading_mean": float(heading_sum[sel].sum() / steps[sel].sum()),
+               "heading_rms": float((heading_sq[sel].sum() / steps[sel].sum()).sqrt())}
         for k in TERMINATION_TABLE:
             if k != "time_out":
                 row[k] = float(episodes.flag(k)[sel].float().mean())

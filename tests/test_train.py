@@ -140,6 +140,8 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
         assert math.isnan(r["pad_pace"]) and math.isnan(r["course_pace"])  # no env reached the course
         assert 0.0 <= r["retreat_m"] < 0.5
         assert 0.0 < r["lateral_m"] < 0.2  # the spawn point is on the centre line; 0.2 s moves the pelvis a little
+        # the heading error over the episode's steps: the spawn yaw's noise, little turned in 0.2 s
+        assert abs(r["heading_mean"]) <= r["heading_rms"] + 1e-6 and 0.0 < r["heading_rms"] < 0.5
 
 
 def test_level_probe_paces_are_distance_over_time_of_the_envs_that_reached_the_course():
@@ -228,6 +230,22 @@ def test_curriculum_curve_reads_the_logged_per_type_levels(tmp_path):
     assert not any(k.startswith("type:") and k != "type:gaps" for r in rows.values() for k in r)
     assert rows[3]["wall_h"] == pytest.approx(4 * 9.0 / 3600)
     assert cc.running_mean([1.0, 2.0, 3.0, 4.0], 2) == pytest.approx([1.0, 1.5, 2.5, 3.5])
+
+
+def test_curriculum_curve_counts_levels_by_the_recorded_column_types(tmp_path):
+    import terrains
+
+    cc = load_script("curriculum_curve")
+    default = terrains.allocate_columns(terrains.DEFAULT_PROPORTIONS, 20)
+    assert default[12] == "boxes"
+    cols, levels = torch.tensor([11, 12, 12, 0]), torch.tensor([1, 2, 4, 3])
+    legacy = {"levels": levels, "cols": cols, "grid": [10, 20]}  # saved before the column types were recorded
+    retyped = {**legacy, "column_types": default[:12] + ["beams"] + default[13:]}
+    torch.save({"env_state": {"curriculum": legacy}}, tmp_path / "model_5.pt")
+    torch.save({"env_state": {"curriculum": retyped}}, tmp_path / "model_9.pt")
+    got = cc.per_type_levels([str(tmp_path)])
+    assert got[5] == {"beams": (1.0, 1), "boxes": (3.0, 4), "stairs_up": (3.0, 3)}
+    assert got[9] == {"beams": (7 / 3, 4), "stairs_up": (3.0, 3)}
 
 
 def test_plot_training_reads_the_gait_logs_into_csv_and_png(tmp_path):
