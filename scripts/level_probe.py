@@ -1,10 +1,11 @@
 """Where a policy fails on one curriculum level: per terrain type, how far its first episodes get and what ends them.
 
     python scripts/level_probe.py --checkpoint logs/g1_taga/<run>/model_1400.pt [--level 0] [--num_envs 40]
-        [--command_vx 0.5] [--seconds 20] [--train-terminations]
+        [--command_vx 0.5] [--seconds 20] [--train-terminations] [--types beams gaps]
 
 Every env starts on the training grid (the checkpoint's task, clean conditions: no observation noise,
-randomisation, pushes or terrain perturbations) at ``--level``, on a column drawn at random, with the fixed
+randomisation, pushes or terrain perturbations) at ``--level``, on a column drawn at random (with ``--types``, on
+the columns of those types in turn), with the fixed
 command (v_x, 0, 0); the deterministic policy runs until each env's first episode ends. Per terrain type: the
 envs, the share that lasted ``--seconds`` (time-out), the mean and range of the planar distance walked from the
 spawn point, the mean time spent in the half metre before the course begins (``dwell_s``: the spawn pad's far
@@ -112,8 +113,8 @@ def paces(walked: torch.Tensor, farthest: torch.Tensor, dwell: torch.Tensor, on_
 
 
 def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
-          train_terminations: bool = False) -> list[dict]:
-    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations)
+          train_terminations: bool = False, types: tuple[str, ...] | None = None) -> list[dict]:
+    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations, types)
     edge = SubTerrainCfg().spawn_pad_length / 2  # from the spawn point to the course's start
     try:
         episodes = FirstEpisodes(env)
@@ -185,8 +186,11 @@ def main(argv=None) -> None:
     p.add_argument("--train-terminations", dest="train_terminations", action="store_true",
                    help="apply the checkpoint's own env.terminations settings (e.g. off_course, stalled) and its lane control"
                         " (env.commands.lane_gain)")
+    p.add_argument("--types", nargs="+", default=None,
+                   help="put the envs on the columns of these terrain types in turn (default: a random column each)")
     a = p.parse_args(argv)
-    rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed, a.train_terminations)
+    rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed, a.train_terminations,
+                 None if a.types is None else tuple(a.types))
     keys = list(rows[0])
     print(" | ".join(keys))
     for r in rows:

@@ -142,6 +142,10 @@ def test_level_probe_pins_a_level_and_reports_each_type(run_dir):
         assert 0.0 < r["lateral_m"] < 0.2  # the spawn point is on the centre line; 0.2 s moves the pelvis a little
         # the heading error over the episode's steps: the spawn yaw's noise, little turned in 0.2 s
         assert abs(r["heading_mean"]) <= r["heading_rms"] + 1e-6 and 0.0 < r["heading_rms"] < 0.5
+    # --types: the envs go round the columns of those types (the grid's three gaps columns, then its beam)
+    pinned = level_probe.probe(os.path.join(run_dir, "model_0.pt"), level=2, num_envs=4, command_vx=0.5, seconds=0.1,
+                               types=("beams", "gaps"))
+    assert {(r["type"], r["envs"], r["level"]) for r in pinned} == {("gaps", 3, 2), ("beams", 1, 2)}
 
 
 def test_level_probe_paces_are_distance_over_time_of_the_envs_that_reached_the_course():
