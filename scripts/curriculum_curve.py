@@ -11,8 +11,12 @@ mean level against iterations and training wall-clock.
 * Per-type mean levels per iteration come from the logs (``Curriculum/level_<type>``) where the env logged them;
   the per-checkpoint table (``--csv``) and the highest levels come from the checkpoints.
 * Per-type levels are read from every checkpoint's env state (``env_state["curriculum"]``: each env's level and
-  column; exact-resume checkpoints carry it): the mean level of the envs on each terrain type's columns
-  (``terrains.allocate_columns`` of the default grid) and the highest level any env of the type reached.
+  column; exact-resume checkpoints carry it): the mean level of the envs on each terrain type's columns (the
+  column types the state recorded; ``terrains.allocate_columns`` of the default grid for states saved before they
+  were) and the highest level any env of the type reached.
+* ``mean_level_default_shares`` (CSV) weighs those per-type means by the default grid's shares
+  (``terrains.DEFAULT_PROPORTIONS``): the logged mean level depends on how many envs each type has, so a run trained
+  under other shares (``--set env.terrain.proportions=...``) is compared with the rest of its line on this one.
 """
 
 from __future__ import annotations
@@ -90,6 +94,14 @@ def column_types(cur: dict) -> list[str]:
     return terrains.allocate_columns(terrains.TerrainGridCfg(num_rows=num_rows, num_cols=num_cols).proportions, num_cols)
 
 
+def share_weighted_level(levels: dict[str, tuple[float, int]]) -> float:
+    """The per-type mean levels weighted by the default grid's shares (renormalised over the types present)."""
+    shares = {t: p for t, p in terrains.DEFAULT_PROPORTIONS.items() if t in levels}
+    if not shares:
+        return float("nan")
+    return sum(p * levels[t][0] for t, p in shares.items()) / sum(shares.values())
+
+
 def per_type_levels(run_dirs: list[str]) -> dict[int, dict[str, tuple[float, int]]]:
     """{iteration: {type: (mean level, max level)}} from the checkpoints' env states."""
     out: dict[int, dict[str, tuple[float, int]]] = {}
@@ -123,12 +135,13 @@ def main(argv=None) -> None:
         os.makedirs(os.path.dirname(os.path.abspath(args.csv)), exist_ok=True)
         with open(args.csv, "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["iteration", "wall_h", "mean_level", "episode_length", *[f"{t}_mean" for t in types],
+            w.writerow(["iteration", "wall_h", "mean_level", "mean_level_default_shares", "episode_length",
+                        *[f"{t}_mean" for t in types],
                         *[f"{t}_max" for t in types]])
             for it, lv in per_type.items():
                 s = scalars.get(it, {})
                 w.writerow([it, f"{s.get('wall_h', float('nan')):.4f}", f"{s.get('level', float('nan')):.4f}",
-                            f"{s.get('episode_length', float('nan')):.2f}",
+                            f"{share_weighted_level(lv):.4f}", f"{s.get('episode_length', float('nan')):.2f}",
                             *[f"{lv[t][0]:.3f}" if t in lv else "" for t in types],
                             *[lv[t][1] if t in lv else "" for t in types]])
         print(f"wrote {args.csv}")
@@ -174,7 +187,8 @@ def main(argv=None) -> None:
     print(f"wrote {args.out}")
     last = max(per_type) if per_type else None
     if last is not None:
-        print(f"iteration {last}: " + ", ".join(f"{t} {v[0]:.2f} (max {v[1]})" for t, v in per_type[last].items()))
+        print(f"iteration {last}: " + ", ".join(f"{t} {v[0]:.2f} (max {v[1]})" for t, v in per_type[last].items())
+              + f"; at the default shares {share_weighted_level(per_type[last]):.2f}")
 
 
 if __name__ == "__main__":

@@ -250,6 +250,9 @@ def test_curriculum_curve_counts_levels_by_the_recorded_column_types(tmp_path):
     got = cc.per_type_levels([str(tmp_path)])
     assert got[5] == {"beams": (1.0, 1), "boxes": (3.0, 4), "stairs_up": (3.0, 3)}
     assert got[9] == {"beams": (7 / 3, 4), "stairs_up": (3.0, 3)}
+    # weighted by the default shares of the types present: beams 0.05, boxes 0.15, stairs up 0.05
+    assert cc.share_weighted_level(got[5]) == pytest.approx((0.05 * 1 + 0.15 * 3 + 0.05 * 3) / 0.25)
+    assert math.isnan(cc.share_weighted_level({}))
 
 
 def test_plot_training_reads_the_gait_logs_into_csv_and_png(tmp_path):
