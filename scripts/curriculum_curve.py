@@ -90,8 +90,7 @@ def column_types(cur: dict) -> list[str]:
     saved before they were, as the default grid allocates them."""
     if "column_types" in cur:
         return list(cur["column_types"])
-    num_rows, num_cols = cur["grid"]
-    return terrains.allocate_columns(terrains.TerrainGridCfg(num_rows=num_rows, num_cols=num_cols).proportions, num_cols)
+    return terrains.allocate_columns(terrains.DEFAULT_PROPORTIONS, int(cur["grid"][1]))  # as G1TagaEnv._retype_columns
 
 
 def share_weighted_level(levels: dict[str, tuple[float, int]]) -> float:
