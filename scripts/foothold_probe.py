@@ -86,8 +86,9 @@ def first_trench(progress: np.ndarray, heights: np.ndarray, origin_height: float
 
 
 def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
-          types: tuple[str, ...] = PIT_TYPES, train_terminations: bool = False) -> list[dict]:
-    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations, types)
+          types: tuple[str, ...] = PIT_TYPES, train_terminations: bool = False, settings=()) -> list[dict]:
+    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations, types,
+                            settings)
     hm = env.terrain.map
     names = hm.type_names
     col_type = [names[hm.column_type[c]] for c in env.cols.cpu().tolist()]
@@ -175,9 +176,11 @@ def main(argv=None) -> None:
     p.add_argument("--types", default=",".join(PIT_TYPES), help="comma-separated terrain types (default: the pit types)")
     p.add_argument("--train-terminations", dest="train_terminations", action="store_true",
                    help="apply the checkpoint's own env.terminations settings and its lane control")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.PATH=VALUE",
+                   help="a setting applied to the checkpoint's task (repeatable)")
     a = p.parse_args(argv)
     rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed,
-                 tuple(t for t in a.types.split(",") if t), a.train_terminations)
+                 tuple(t for t in a.types.split(",") if t), a.train_terminations, a.settings)
     for r in rows:
         print(" | ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()))
 

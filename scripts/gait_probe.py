@@ -1,7 +1,7 @@
 """How a policy steps on flat ground: foot clearance in swing, contact pattern, swing duration and speed.
 
     python scripts/gait_probe.py --checkpoint logs/g1_taga/<run>/model_1600.pt [--num_envs 16] [--command_vx 0.5]
-        [--seconds 6] [--warmup_s 1]
+        [--seconds 6] [--warmup_s 1] [--set env.gait_period_from_reference=True ...]
 
 The deterministic policy walks ``--num_envs`` envs on flat ground (the checkpoint's task, clean conditions: no
 observation noise, randomisation or pushes) under the fixed command (v_x, 0, 0). After ``--warmup_s`` every policy
@@ -15,7 +15,10 @@ step is sampled. Reported:
 * ``swing_s``: mean duration of the swings completed in the window (the clock schedules 45 % of its period);
   ``swing_s_median``, and ``taps``: the share of those swings with the foot up for one or two policy steps
   (a foot that touches down and lifts again inside its scheduled swing, or a flickering stance contact);
-* ``touchdowns_per_s``: completed swings per env-second, both feet together.
+* ``touchdowns_per_s``: completed swings per env-second, both feet together;
+* ``step_length``: ``vx / touchdowns_per_s``, the forward advance per step [m] (the gait clock's is v T / 2).
+
+``--set`` (repeatable) applies a setting to the checkpoint's task (taga.tasks.apply_cli_settings).
 
 A policy that shuffles (feet sliding, lifted a few millimetres) cannot step over an edge or a riser, whatever it
 sees: docs/results.md, "TAGA over the terrains" 2i.
@@ -36,11 +39,11 @@ from taga.envs.g1_env import G1TagaEnv  # noqa: E402
 
 
 def probe(checkpoint: str, num_envs: int = 16, command_vx: float = 0.5, seconds: float = 6.0,
-          warmup_s: float = 1.0, seed: int = 0) -> dict:
+          warmup_s: float = 1.0, seed: int = 0, settings=()) -> dict:
     """The gait figures of ``checkpoint`` (see the module docstring)."""
     if seconds <= warmup_s:
         raise ValueError(f"--seconds ({seconds}) must exceed --warmup_s ({warmup_s})")
-    factory, policy = load_policy(checkpoint)
+    factory, policy = load_policy(checkpoint, settings=settings)
     task = factory()
     task.env.terrain.kind = "flat"
     task.env.terminations.episode_length_s = seconds + 1.0  # no time-out inside the window
@@ -89,6 +92,7 @@ def probe(checkpoint: str, num_envs: int = 16, command_vx: float = 0.5, seconds:
         # one or two policy steps in the air: the env's swing time counts the touchdown step too (air_time + dt)
         "taps": float((sw <= 3.0 * dt + 1e-6).float().mean()) if sw.numel() else 0.0,
         "touchdowns_per_s": float(sw.numel() / env_seconds),
+        "step_length": float(v.mean()) * env_seconds / sw.numel() if sw.numel() else 0.0,
     }
 
 
@@ -100,8 +104,9 @@ def main(argv=None) -> None:
     p.add_argument("--seconds", type=float, default=6.0)
     p.add_argument("--warmup_s", type=float, default=1.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.PATH=VALUE")
     a = p.parse_args(argv)
-    r = probe(a.checkpoint, a.num_envs, a.command_vx, a.seconds, a.warmup_s, a.seed)
+    r = probe(a.checkpoint, a.num_envs, a.command_vx, a.seconds, a.warmup_s, a.seed, a.settings)
     print(" | ".join(r))
     print(" | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r.values()))
 

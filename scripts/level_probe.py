@@ -61,17 +61,18 @@ class FirstEpisodes:
 
 
 def probe_env(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
-              train_terminations: bool = False, types: tuple[str, ...] | None = None):
+              train_terminations: bool = False, types: tuple[str, ...] | None = None, settings=()):
     """(env, policy): the checkpoint's task env on the training grid in clean conditions, every env pinned on row
     ``level`` (on a column drawn at random, or, with ``types``, on the columns of those terrain types in turn), each
     env's command fixed to (command_vx, 0, 0), episodes of ``seconds``; and its deterministic policy.
-    ``train_terminations`` applies the run's own env.terminations settings and its lane control."""
+    ``train_terminations`` applies the run's own env.terminations settings and its lane control; ``settings``
+    (``SECTION.PATH=VALUE``) are applied after them."""
     run_settings = []
     if train_terminations:  # the run's own termination settings (its off_course / stalled windows) and lane control
         meta = (torch.load(checkpoint, weights_only=True, map_location="cpu").get("infos") or {}).get("meta", {})
         run_prefixes = ("env.terminations.", "env.commands.lane_gain")
         run_settings = [s for s in meta.get("settings", []) if s.startswith(run_prefixes)]
-    factory, policy = load_policy(checkpoint, settings=run_settings)
+    factory, policy = load_policy(checkpoint, settings=[*run_settings, *settings])
     task = factory()
     task.env.terrain.kind = "grid"
     task.env.terrain.curriculum = True
@@ -113,8 +114,9 @@ def paces(walked: torch.Tensor, farthest: torch.Tensor, dwell: torch.Tensor, on_
 
 
 def probe(checkpoint: str, level: int, num_envs: int, command_vx: float, seconds: float, seed: int = 0,
-          train_terminations: bool = False, types: tuple[str, ...] | None = None) -> list[dict]:
-    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations, types)
+          train_terminations: bool = False, types: tuple[str, ...] | None = None, settings=()) -> list[dict]:
+    env, policy = probe_env(checkpoint, level, num_envs, command_vx, seconds, seed, train_terminations, types,
+                            settings)
     edge = SubTerrainCfg().spawn_pad_length / 2  # from the spawn point to the course's start
     try:
         episodes = FirstEpisodes(env)
@@ -188,9 +190,11 @@ def main(argv=None) -> None:
                         " (env.commands.lane_gain)")
     p.add_argument("--types", nargs="+", default=None,
                    help="put the envs on the columns of these terrain types in turn (default: a random column each)")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.PATH=VALUE",
+                   help="a setting applied to the checkpoint's task (repeatable)")
     a = p.parse_args(argv)
     rows = probe(a.checkpoint, a.level, a.num_envs, a.command_vx, a.seconds, a.seed, a.train_terminations,
-                 None if a.types is None else tuple(a.types))
+                 None if a.types is None else tuple(a.types), a.settings)
     keys = list(rows[0])
     print(" | ".join(keys))
     for r in rows:

@@ -71,6 +71,33 @@ def test_gait_clock_advances_and_restarts_at_reset():
         env.close()
 
 
+def test_gait_period_from_reference_steps_at_the_style_references_cadence():
+    from taga.algorithms.reference_motion import HUMAN_LEG_LENGTH, ROBOT_LEG_LENGTH, gait_params
+
+    task = get_task("g1_mlp")
+    task.env.gait_period_from_reference = True
+    task.env.gait_period_max_s = 1.1
+    env = G1TagaEnv(task.env, num_envs=4, seed=0)
+    try:
+        speeds = [0.0, 0.8, 1.0, 2.0]
+        env.set_commands(torch.tensor([[v, 0.0, 0.0] for v in speeds]))
+        r = math.sqrt(HUMAN_LEG_LENGTH / ROBOT_LEG_LENGTH)
+        # two steps at the Froude-scaled human cadence 59 + 39 v steps/min, clamped to [0.8, 1.1] s
+        expect = [min(max(2.0 / (r * (59.0 + 39.0 * v * r) / 60.0), 0.8), 1.1) for v in speeds]
+        assert expect[0] == 1.1 and expect[3] == 0.8 and 0.8 < expect[1] < 1.1 and expect[2] < expect[1]
+        assert torch.allclose(env.gait_period(), torch.tensor(expect), atol=1e-6)
+        # the same period as the reference walk's: two steps of gait_params' length at its speed
+        assert math.isclose(expect[1], 2.0 * gait_params(0.8).step_length / 0.8, rel_tol=1e-6)
+        start = env.gait_phase.clone()
+        env.step(torch.zeros(4, 29))
+        assert torch.allclose(env.gait_phase, torch.remainder(start + env.dt / torch.tensor(expect), 1.0), atol=1e-6)
+    finally:
+        env.close()
+    task.env.gait_period_max_s = 0.5  # shorter than gait_period_s (0.8): no period fits
+    with pytest.raises(ValueError, match="gait_period_max_s"):
+        G1TagaEnv(task.env, num_envs=1, seed=0)
+
+
 def test_only_positive_rewards_clips_the_step_reward():
     task = get_task("g1_mlp")
     task.env.reward_weights = {"alive": 1.0, "action_rate": -100.0}

@@ -198,6 +198,8 @@ def test_gait_probe_reports_a_consistent_contact_pattern(run_dir):
     assert abs(r["vx"]) < 1.0 and r["touchdowns_per_s"] >= 0.0 and 0.0 <= r["swing_airborne"] <= 1.0
     assert (r["swing_s"] > 0.0) == (r["touchdowns_per_s"] > 0.0)
     assert (r["swing_s_median"] > 0.0) == (r["swing_s"] > 0.0) and 0.0 <= r["taps"] <= 1.0
+    if r["touchdowns_per_s"] > 0.0:
+        assert r["step_length"] == pytest.approx(r["vx"] / r["touchdowns_per_s"])
     with pytest.raises(ValueError, match="warmup_s"):
         gait_probe.probe(os.path.join(run_dir, "model_0.pt"), seconds=0.5, warmup_s=0.5)
 

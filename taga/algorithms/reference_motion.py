@@ -223,21 +223,27 @@ def _no_slip_hip_amplitude(speed: float, stride_frequency: float, amplitude: flo
     return 0.5 * (lo + hi)
 
 
+def step_frequency(speed):
+    """Steps per second of a G1 walk at ``speed`` [m/s] by dynamic similarity (see the module docstring); a float or
+    a tensor of speeds. The gait clock's period can follow it (EnvCfg.gait_period_from_reference)."""
+    ratio = math.sqrt(HUMAN_LEG_LENGTH / ROBOT_LEG_LENGTH)
+    return human_cadence(speed * ratio) / 60.0 * ratio
+
+
 def gait_params(speed: float) -> GaitParams:
     """Cadence, step length and excursion scales of a G1 walk at ``speed`` (see the module docstring)."""
     if speed <= 0:
         raise ValueError(f"walking speed must be positive, got {speed}")
-    ratio = math.sqrt(HUMAN_LEG_LENGTH / ROBOT_LEG_LENGTH)
-    step_frequency = human_cadence(speed * ratio) / 60.0 * ratio
-    step_length = speed / step_frequency
+    frequency = step_frequency(speed)
+    step_length = speed / frequency
     ref_step = REFERENCE_HUMAN_SPEED / (human_cadence(REFERENCE_HUMAN_SPEED) / 60.0)
     amplitude = (step_length / ROBOT_LEG_LENGTH) / (ref_step / HUMAN_LEG_LENGTH)
     return GaitParams(
         speed=speed,
-        step_frequency=step_frequency,
+        step_frequency=frequency,
         step_length=step_length,
         amplitude=amplitude,
-        hip_amplitude=_no_slip_hip_amplitude(speed, 0.5 * step_frequency, amplitude),
+        hip_amplitude=_no_slip_hip_amplitude(speed, 0.5 * frequency, amplitude),
     )
 
 

@@ -219,6 +219,15 @@ class EnvCfg:
     advancing by dt / period each step (the right leg half a period behind the left), hands out sin / cos of each
     leg's phase as the ``gait`` observation group, and the gait_contact / swing_height terms read it
     (their constants in RewardParams); 0 turns the clock off."""
+    gait_period_from_reference: bool = False
+    """With the gait clock: each env's period follows its commanded forward speed as two steps at the cadence of the
+    AMP style reference's walk at that speed (taga.algorithms.reference_motion.step_frequency, human cadence by
+    dynamic similarity), clamped to [gait_period_s, gait_period_max_s]. The fixed 0.8 s clock steps 2.5 times a
+    second at every speed, a 0.30 m step at 0.8 m/s where the reference steps 0.43 m and level 2's 0.25 m trenches
+    need ~0.42 m (docs/results.md 2u). False keeps the fixed period gait_period_s."""
+    gait_period_max_s: float = 1.1
+    """With gait_period_from_reference: the longest gait period [s] (the reference's period at |c_x| = 0.72 m/s;
+    slower commands keep it, so a resumed 0.8 s walk meets at most a 1.375x longer step)."""
     gait_mirror_start: bool = True
     """With the gait clock: a reset starts an env's clock at phase 0 (the left leg's stance first) or, with
     probability 1/2, at 0.5 (the right leg's first: the mirror image of the other start), so that the episodes'

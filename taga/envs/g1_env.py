@@ -196,6 +196,13 @@ class G1TagaEnv(VecEnv):
         self.obs_noise = ObservationNoise(cfg.observations, B, self.rng, dev) if cfg.observations.noise else None
         self.gait_phase = z(B)
         """Gait-clock phase of the left leg in [0, 1) (cfg.gait_period_s; stays 0 without a clock)."""
+        if cfg.gait_period_from_reference:
+            if not 0 < cfg.gait_period_s <= cfg.gait_period_max_s:
+                raise ValueError(f"gait_period_from_reference needs 0 < gait_period_s <= gait_period_max_s, got "
+                                 f"{cfg.gait_period_s} and {cfg.gait_period_max_s}")
+            # the style reference's cadence (AMP's walk), so that the clock and the style reward step alike
+            from taga.algorithms.reference_motion import step_frequency  # noqa: PLC0415
+            self._step_frequency = step_frequency
 
         self._assign_tiles(torch.arange(B, device=dev), initial=True)
         self._reset_envs(torch.arange(B, device=dev))
@@ -404,6 +411,15 @@ class G1TagaEnv(VecEnv):
         bump = torch.sin(math.pi * ((phase - stance) / (1.0 - stance)).clamp(0.0, 1.0)) * (phase >= stance)
         return bump @ self._prior
 
+    def gait_period(self) -> torch.Tensor | float:
+        """The gait clock's period [s]: cfg.gait_period_s, or with cfg.gait_period_from_reference a (B,) tensor of two
+        steps at the style reference's cadence for each env's commanded |v_x|, clamped to
+        [gait_period_s, gait_period_max_s]."""
+        if not self.cfg.gait_period_from_reference:
+            return self.cfg.gait_period_s
+        period = 2.0 / self._step_frequency(self.commands[:, 0].abs())
+        return period.clamp(self.cfg.gait_period_s, self.cfg.gait_period_max_s)
+
     def _leg_phases(self) -> torch.Tensor:
         """(B, 2) phase of the left and the right leg; the right runs half a period behind."""
         return torch.stack([self.gait_phase, torch.remainder(self.gait_phase + 0.5, 1.0)], dim=1)
@@ -482,7 +498,7 @@ class G1TagaEnv(VecEnv):
         self.episode_length_buf += 1
         self.sim_steps += 1
         if self.cfg.gait_period_s > 0:
-            self.gait_phase = torch.remainder(self.gait_phase + self.dt / self.cfg.gait_period_s, 1.0)
+            self.gait_phase = torch.remainder(self.gait_phase + self.dt / self.gait_period(), 1.0)
 
         unstable = self._unstable()
         self._start_depth(self._depth_clock_tick() & ~unstable)
