@@ -19,7 +19,7 @@ from taga.envs.g1_env import G1TagaEnv
 from taga.common.subnormals import flush_subnormals
 from taga.envs.physics import BACKENDS, check_sim
 from taga.runner import TagaRunner, TrainingStopped, rank_sidecar
-from taga.tasks import TASKS, apply_overrides, apply_setting, get_task
+from taga.tasks import TASKS, apply_overrides, apply_setting, get_task, interface_settings, setting_key
 
 GPU_DEFAULTS = {1: {"num_envs": 8000, "max_iterations": 30000}, 2: {"num_envs": 8000, "max_iterations": 10000}}
 """Defaults on CUDA per stage (paper Sec. 5: 8000 envs, 30k iterations of stage 1, then 10k of fine-tuning)."""
@@ -171,6 +171,8 @@ def _train(args, dist: distributed.DistInfo | None) -> None:
         print(f"rank {rank} of {dist.world_size} (local {dist.local_rank} of {dist.local_world_size}): {args.device}, "
               f"{torch.get_num_threads()} torch threads, {task.env.nthread} physics threads, env seed {args.seed + rank}")
 
+    if ckpt:
+        inherit_interface_settings(args, task, ckpt)
     env = G1TagaEnv(task.env, num_envs=num_envs, device=args.device, seed=args.seed + rank)
     meta = {"task": task.name, "variant": task.variant, "stage": args.stage, "settings": list(args.settings)}
     if args.paper:
@@ -210,6 +212,20 @@ def _train(args, dist: distributed.DistInfo | None) -> None:
         writer = runner.logger.writer
         if writer is not None and hasattr(writer, "close"):
             writer.close()
+
+
+def inherit_interface_settings(args, task, ckpt: str) -> None:
+    """Apply the checkpoint's policy-interface settings (taga.tasks.POLICY_INTERFACE_SETTINGS: the gait clock, the
+    action scale) that this run's ``--set``s leave alone, and record them as this run's, so a continued policy keeps
+    the inputs it was trained on; a ``--set`` of the same key is a deliberate change and wins."""
+    ours = {setting_key(s) for s in args.settings}
+    recorded = interface_settings(torch.load(ckpt, weights_only=True, map_location="cpu"))
+    inherited = [s for s in recorded if setting_key(s) not in ours]
+    for setting in inherited:
+        apply_setting(task, setting)
+    if inherited:
+        print(f"from {ckpt}: the policy's interface settings {inherited}")
+    args.settings = [*inherited, *args.settings]
 
 
 def run_paths(args, task) -> tuple[str, str | None]:

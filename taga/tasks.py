@@ -338,8 +338,31 @@ def get_task(name: str, **kwargs) -> TaskCfg:
     return TASKS[name](**kwargs)
 
 
+POLICY_INTERFACE_SETTINGS = frozenset({
+    "env.gait_period_s", "env.gait_period_from_reference", "env.gait_period_max_s", "env.gait_swing_amplitude",
+    "env.action_scale", "env.action_scale_by_effort", "env.action_clip",
+})
+"""``--set`` keys that change what a trained policy sees or commands (its clock input and swing prior, the scale
+from its actions to joint targets), not what it is trained for: a policy run without them meets inputs it never
+saw. ``task_for_checkpoint`` applies a checkpoint's recorded ones, and train.py refuses to continue a checkpoint
+whose recorded ones the run's ``--set``s change."""
+
+
+def setting_key(setting: str) -> str:
+    """The ``SECTION.PATH`` of a ``--set`` setting ``SECTION.PATH=VALUE``."""
+    return setting.split("=", 1)[0].strip()
+
+
+def interface_settings(ckpt: dict) -> list[str]:
+    """The policy-interface settings (POLICY_INTERFACE_SETTINGS) among a checkpoint's recorded ``--set``s, in order."""
+    settings = ((ckpt.get("infos") or {}).get("meta", {})).get("settings", [])
+    return [s for s in settings if setting_key(s) in POLICY_INTERFACE_SETTINGS]
+
+
 def task_for_checkpoint(ckpt: dict, task_name: str | None = None) -> TaskCfg:
-    """The task a checkpoint (a loaded dict) was trained with, from the metadata train.py records in it."""
+    """The task a checkpoint (a loaded dict) was trained with, from the metadata train.py records in it: its task,
+    stage, variant and AMP, and its policy-interface settings (``interface_settings``); its other ``--set``s (the
+    training's rewards, terminations, terrain shares) are left to the caller."""
     meta = (ckpt.get("infos") or {}).get("meta", {})
     name = task_name or meta.get("task", "g1_taga")
     kwargs = {"stage": meta.get("stage", 1)}
@@ -348,7 +371,10 @@ def task_for_checkpoint(ckpt: dict, task_name: str | None = None) -> TaskCfg:
         kwargs["amp"] = "discriminator_state_dict" in ckpt or "amp_state_dict" in ckpt
     if meta.get("paper"):
         kwargs["paper"] = True
-    return get_task(name, **kwargs)
+    task = get_task(name, **kwargs)
+    for setting in interface_settings(ckpt):
+        apply_setting(task, setting)
+    return task
 
 
 def apply_cli_settings(task: TaskCfg, settings) -> None:

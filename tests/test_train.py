@@ -495,3 +495,28 @@ def test_lane_probe_reports_each_envs_first_episode(run_dir):
     assert set(r) == {"ended", "heading_error", "mean_abs_heading_error", "lateral", "progress"}
     assert all(v.shape == (3,) for v in r.values())
     assert bool((r["heading_error"].abs() <= torch.pi).all())
+
+
+def test_a_checkpoints_policy_interface_settings_follow_it_and_its_training_settings_do_not(tmp_path):
+    import argparse
+
+    from taga.tasks import apply_setting, get_task, task_for_checkpoint
+
+    recorded = ["env.gait_period_from_reference=True", "env.gait_period_max_s=0.95", "reward.alive=9.0",
+                "env.terminations.stall_window_s=3.0", "env.action_clip=5.0"]
+    ckpt = {"infos": {"meta": {"task": "g1_mlp", "stage": 1, "settings": recorded}}}
+    task, plain = task_for_checkpoint(ckpt), get_task("g1_mlp")
+    assert task.env.gait_period_from_reference and task.env.gait_period_max_s == 0.95 and task.env.action_clip == 5.0
+    # what the policy was trained for is not carried: the reward weights and terminations stay the task's
+    assert task.env.reward_weights == plain.env.reward_weights
+    assert task.env.terminations.stall_window_s == plain.env.terminations.stall_window_s != 3.0
+    # a continued run inherits what its own --sets leave alone; a --set of the same key wins
+    path = str(tmp_path / "model_0.pt")
+    torch.save(ckpt, path)
+    args = argparse.Namespace(settings=["env.gait_period_max_s=1.0"])
+    task = get_task("g1_mlp")
+    apply_setting(task, args.settings[0])  # as train.build applies the run's --sets
+    train.inherit_interface_settings(args, task, path)
+    assert task.env.gait_period_from_reference and task.env.gait_period_max_s == 1.0 and task.env.action_clip == 5.0
+    assert args.settings == ["env.gait_period_from_reference=True", "env.action_clip=5.0", "env.gait_period_max_s=1.0"]
+    assert task.env.reward_weights == plain.env.reward_weights
