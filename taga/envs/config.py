@@ -226,7 +226,7 @@ class EnvCfg:
     second at every speed, a 0.30 m step at 0.8 m/s where the reference steps 0.43 m and level 2's 0.25 m trenches
     need ~0.42 m (docs/results.md 2u). False keeps the fixed period gait_period_s."""
     gait_period_max_s: float = 1.1
-    """With gait_period_from_reference: the longest gait period [s] (the reference's period at |c_x| = 0.72 m/s;
+    """With gait_period_from_reference: the longest gait period [s] (the reference's period at |c_x| = 0.74 m/s;
     slower commands keep it, so a resumed 0.8 s walk meets at most a 1.375x longer step)."""
     gait_mirror_start: bool = True
     """With the gait clock: a reset starts an env's clock at phase 0 (the left leg's stance first) or, with
