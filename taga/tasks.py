@@ -344,8 +344,8 @@ POLICY_INTERFACE_SETTINGS = frozenset({
 })
 """``--set`` keys that change what a trained policy sees or commands (its clock input and swing prior, the scale
 from its actions to joint targets), not what it is trained for: a policy run without them meets inputs it never
-saw. ``task_for_checkpoint`` applies a checkpoint's recorded ones, and train.py refuses to continue a checkpoint
-whose recorded ones the run's ``--set``s change."""
+saw. ``task_for_checkpoint`` applies a checkpoint's recorded ones, and train.py continues a checkpoint with the
+recorded ones its own ``--set``s leave alone (``train.inherit_interface_settings``)."""
 
 
 def setting_key(setting: str) -> str:
