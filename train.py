@@ -147,7 +147,7 @@ def main(argv=None) -> None:
 def _train(args, dist: distributed.DistInfo | None) -> None:
     task = build(args)
     rank = dist.rank if dist is not None else 0
-    if dist is not None and not any(s.split("=", 1)[0].strip() == "env.nthread" for s in args.settings):
+    if dist is not None and not any(setting_key(s) == "env.nthread" for s in args.settings):
         task.env.nthread = distributed.core_share(dist.local_world_size)  # the ranks on a node share its cores
     on_gpu = args.device.startswith("cuda")
     gpu = GPU_DEFAULTS[args.stage]
